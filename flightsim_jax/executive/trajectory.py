@@ -156,18 +156,21 @@ def _phase_vector_field(t, y, args):
     return evaluate(t, y, models)[0]
 
 
-def run_mission(program: Program, progress=None) -> MissionResult:
+def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdjoint | None = None) -> MissionResult:
     """Run a mission (jit-compiled once per mission structure; ``vmap`` it over a batch of Programs).
 
     ``progress``: an optional callable ``f(event_name, time_s)`` called from the compiled program as each
     event fires (for command-line progress; leave it out under ``vmap``).
+    ``adjoint``: how each phase solve is differentiated (DESIGN 5). The default,
+    ``diffrax.RecursiveCheckpointAdjoint()``, serves reverse mode (``jax.grad``, ``jax.jacrev``);
+    forward mode (``jax.jvp``, ``jax.jacfwd``) needs ``diffrax.ForwardMode()``.
     """
     require_float64()
-    return _run(program, progress)
+    return _run(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint())
 
 
 @eqx.filter_jit
-def _run(program: Program, progress=None) -> MissionResult:
+def _run(program: Program, progress, adjoint) -> MissionResult:
     lay = program.layout
     s = program.structure
     n = len(lay.event_names)
@@ -230,7 +233,7 @@ def _run(program: Program, progress=None) -> MissionResult:
             args=(models, monitored, ref_values, ref_set),
             saveat=diffrax.SaveAt(subs=subs),
             stepsize_controller=diffrax.PIDController(rtol=lay.rtol, atol=lay.atol),
-            event=event, max_steps=lay.max_steps, throw=False,
+            event=event, max_steps=lay.max_steps, adjoint=adjoint, throw=False,
         )
         t_e = sol.ts[0][-1]
         y_minus = jax.tree.map(lambda a: a[-1], sol.ys[0])
