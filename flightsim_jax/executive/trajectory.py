@@ -176,6 +176,8 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
     n = len(lay.event_names)
     ncrit = len(lay.criterion_event)
     solver = SOLVERS[lay.solver]()
+    controller = (diffrax.ConstantStepSize() if lay.fixed_step is not None
+                  else diffrax.PIDController(rtol=lay.rtol, atol=lay.atol))
     since = jnp.asarray(lay.criterion_since, dtype=jnp.int32)
     names = lay.output_names
     grid = program.grid
@@ -229,10 +231,10 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
         if grid.shape[0] and names:
             subs.append(diffrax.SubSaveAt(ts=jnp.clip(grid, t, t_end)))
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_phase_vector_field), solver, t, t_end, INITIAL_STEP, y,
+            diffrax.ODETerm(_phase_vector_field), solver, t, t_end, lay.fixed_step or INITIAL_STEP, y,
             args=(models, monitored, ref_values, ref_set),
             saveat=diffrax.SaveAt(subs=subs),
-            stepsize_controller=diffrax.PIDController(rtol=lay.rtol, atol=lay.atol),
+            stepsize_controller=controller,
             event=event, max_steps=lay.max_steps, adjoint=adjoint, throw=False,
         )
         t_e = sol.ts[0][-1]

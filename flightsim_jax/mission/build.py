@@ -50,6 +50,7 @@ class Layout(eqx.Module):
     atol: float = eqx.field(static=True)
     max_steps: int = eqx.field(static=True)
     min_altitude: float | None = eqx.field(static=True)
+    fixed_step: float | None = eqx.field(static=True)  # constant step [s], or None for adaptive control
 
 
 class Program(eqx.Module):
@@ -302,6 +303,8 @@ def build_mission(spec: MissionSpec) -> Program:
     s = spec.solver
     if not (s.rtol > 0 and s.atol > 0 and s.max_steps > 0 and s.t_max > t0):
         raise InputError("solver: rtol, atol, max_steps must be > 0 and t_max > initial t0")
+    if s.fixed_step is not None and not (np.isfinite(s.fixed_step) and s.fixed_step > 0):
+        raise InputError(f"solver.fixed_step: must be a step > 0 s, or left out for adaptive steps (got {s.fixed_step!r})")
     from ..executive.trajectory import SOLVERS
 
     if s.solver not in SOLVERS:
@@ -382,6 +385,7 @@ def _criteria_layout(spec, events, names, models0, y0, candidates, structure):
             sl for sl in SLOTS if len(candidates[sl]) > 1), candidate_names=tuple(tuple(candidates[sl]) for sl in SLOTS),
         solver=s.solver, rtol=float(s.rtol), atol=float(s.atol), max_steps=int(s.max_steps),
         min_altitude=None if s.min_altitude is None else float(s.min_altitude),
+        fixed_step=None if s.fixed_step is None else float(s.fixed_step),
     )
     return layout, jnp.asarray(targets, dtype=float), jnp.asarray(scales, dtype=float)
 

@@ -6,7 +6,7 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [initial]        initial_state() keywords: latitude_deg, longitude_deg, altitude_m, mass_kg (optional
                      with a staged mass model), velocity_ned | speed + flight_path_angle_deg + heading_deg,
                      euler_deg, body_rates_deg_s, body_rates_relative_to, t0
-    [solver]         solver, rtol, atol, max_steps, t_max
+    [solver]         solver, rtol, atol, max_steps, t_max, min_altitude, fixed_step
     [output]         dt, quantities
     [tables.NAME]    breakpoints, values            (referenced by name from model parameters)
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame

@@ -69,7 +69,9 @@ class SolverSpec:
     """Integration settings: diffrax solver name, tolerances, step budget per phase, ``t_max`` [s], the
     latest time any phase may reach (a mission still running then ends with a status), and
     ``min_altitude`` [m]: a trajectory that falls below it ends at once with status "impact" (``None``:
-    no such check, e.g. for a point Earth)."""
+    no such check, e.g. for a point Earth). ``fixed_step`` [s]: integrate with this constant step instead of
+    the adaptive rtol/atol control (every batch member then takes the same steps; events are still
+    root-found exactly)."""
 
     solver: str = "tsit5"
     rtol: float = 1e-9
@@ -77,6 +79,7 @@ class SolverSpec:
     max_steps: int = 20_000
     t_max: float = 1.0e5
     min_altitude: float | None = None
+    fixed_step: float | None = None
 
 
 @dataclass(frozen=True)
