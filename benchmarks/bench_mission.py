@@ -69,7 +69,8 @@ from flightsim_jax._math.orbits import orbital_elements  # noqa: E402
 from flightsim_jax.analysis import disperse_rocket  # noqa: E402
 from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs  # noqa: E402
 from flightsim_jax.executive.trajectory import EVENT_TOLERANCE, STATUS, run_mission, velocity_frame  # noqa: E402
-from flightsim_jax.mission.build import ANGULAR_RATE_EXTRA, build_mission  # noqa: E402
+from flightsim_jax.mission.build import build_mission
+from flightsim_jax.mission.quantities import ANGULAR_RATE_EXTRA  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
 from flightsim_jax.mission.quantities import quantity_value  # noqa: E402
 

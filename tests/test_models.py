@@ -109,7 +109,7 @@ def _earth_call(earth, x):
     return (
         earth.geodetic_from_ecef(x["r_ecef"]),
         earth.ecef_from_geodetic(*x["geodetic"]),
-        earth.mean_radius(),
+        earth.reference_radius(),
         eci_from_ecef(earth, x["t"], x["r_ecef"]),
         ecef_from_eci(earth, x["t"], x["r_ecef"]),
     )
@@ -690,11 +690,11 @@ def test_staged_mass_three_stage_arithmetic():
     assert float(stack[0].burnout_mass()) == 150 + 5500 + 9500  # 15150
     assert float(stack[1].burnout_mass()) == 150 + 1500 + 1500  # 3150
     assert float(stack[2].burnout_mass()) == 150 + 300  # 450
-    # jettison at burnout drops the burning stage's dry mass; the next stage starts fully loaded
-    assert float(stack[0].jettison()) == 15150 - 4000
-    assert float(stack[0].jettison()) == 150 + 1200 + 300 + 8000 + 1500
-    assert float(stack[1].jettison()) == 150 + 300 + 1500
-    assert float(stack[2].jettison()) == 150
+    # jettison drops the burning stage's dry mass and any propellant left in it; the next stage starts fully loaded
+    assert float(stack[0].jettison(a(15150.0))) == 15150 - 4000
+    assert float(stack[0].jettison(a(16000.0))) == 150 + 1200 + 300 + 8000 + 1500  # 850 kg left: dropped too
+    assert float(stack[1].jettison(a(3150.0))) == 150 + 300 + 1500
+    assert float(stack[2].jettison(a(450.0))) == 150
     props = stack[1](a(7000.0))
     assert float(props.propellant) == 7000.0 - 3150.0
     np.testing.assert_allclose(props.inertia, 7000.0 * np.eye(3), rtol=1e-15)

@@ -4,7 +4,7 @@ over the factors for a Monte Carlo batch)."""
 import equinox as eqx
 
 from ..executive.switch import Switch
-from ..mission.build import Program
+from ..executive.program import Program
 from ..vehicle.propulsion import RocketEngine
 
 

@@ -7,6 +7,8 @@ unit sphere (Stevens, Lewis & Johnson, 3rd ed., eq. 1.8-19). The 3DOF model inte
 attitude used for forces is the commanded one.
 """
 
+from typing import final
+
 import abc
 
 import equinox as eqx
@@ -33,6 +35,7 @@ class AbstractRotational(eqx.Module):
         """``(dq/dt, dw/dt)``."""
 
 
+@final
 class NullTranslational(AbstractTranslational):
     """Unity transfer: position and velocity held."""
 
@@ -40,6 +43,7 @@ class NullTranslational(AbstractTranslational):
         return jnp.zeros(3), jnp.zeros(3)
 
 
+@final
 class NewtonECI(AbstractTranslational):
     """``dr/dt = v``, ``dv/dt = g + f`` in the inertial frame."""
 
@@ -47,6 +51,7 @@ class NewtonECI(AbstractTranslational):
         return v_eci, gravity_eci + specific_force_eci
 
 
+@final
 class NullRotational(AbstractRotational):
     """Unity transfer: attitude and rates held; commands ignored."""
 
@@ -57,6 +62,7 @@ class NullRotational(AbstractRotational):
         return jnp.zeros(4), jnp.zeros(3)
 
 
+@final
 class ThreeDOFAttitude(AbstractRotational):
     """3DOF: the vehicle takes the commanded attitude at once; nothing rotational is integrated."""
 
@@ -67,6 +73,7 @@ class ThreeDOFAttitude(AbstractRotational):
         return jnp.zeros(4), jnp.zeros(3)
 
 
+@final
 class RigidBody6DOF(AbstractRotational):
     """6DOF rigid body: Euler's equations with the full inertia tensor and quaternion kinematics."""
 

@@ -24,8 +24,8 @@ class State(eqx.Module):
     q: jnp.ndarray  # attitude q_eci_body, unit quaternion, (4,)
     w: jnp.ndarray  # body rate w.r.t. ECI [rad/s], body axes, (3,)
     m: jnp.ndarray  # mass [kg]
-    extras: dict = eqx.field(default_factory=dict)  # integrated outputs: name -> value (see Simulation)
-
+    extras: dict = eqx.field(default_factory=dict)  # integrals of named outputs: name -> value (the vector
+    # field integrates flatten_outputs()[name] for each name here, see dynamics.vector_field.evaluate)
 
 
 def check_state(y: State, field: str = "initial state") -> None:

@@ -41,8 +41,10 @@ class AbstractEarth(eqx.Module):
         """ECEF position [m] of geodetic latitude, longitude [rad] and altitude [m]."""
 
     @abc.abstractmethod
-    def mean_radius(self):
-        """A reference radius [m] for altitude of orbits (apsides) and ground range."""
+    def reference_radius(self):
+        """The radius [m] that apsis altitudes are measured from (``apoapsis_altitude = r_a -
+        reference_radius()``): the equatorial radius of an ellipsoid, the radius of a sphere, 0 for a
+        point Earth. Not the geodetic altitude at the apsis, which depends on its latitude."""
 
 
 class AbstractGravity(eqx.Module):

@@ -4,6 +4,8 @@ The 1976 standard's kernel is :func:`flightsim_jax.environment._us1976.us1976_pr
 altitude given to it is the geodetic altitude treated as geometric height (as the NASA check cases do).
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -15,6 +17,7 @@ R_AIR = 287.05287  # specific gas constant of dry air, R*/M0 of the 1976 standar
 GAMMA_AIR = 1.4  # ratio of specific heats [-]
 
 
+@final
 class NullAtmosphere(AbstractAtmosphere):
     """Unity transfer: vacuum (zero density, pressure, temperature; speed of sound reported as 0)."""
 
@@ -23,6 +26,7 @@ class NullAtmosphere(AbstractAtmosphere):
         return AtmosphereOut(z, z, z, z)
 
 
+@final
 class ExponentialAtmosphere(AbstractAtmosphere):
     """Isothermal exponential atmosphere ``rho = rho0 exp(-h / H)``; pressure from the ideal gas law.
 
@@ -45,6 +49,7 @@ class ExponentialAtmosphere(AbstractAtmosphere):
         return AtmosphereOut(rho, rho * R_AIR * t, t, jnp.sqrt(GAMMA_AIR * R_AIR * t))
 
 
+@final
 class US1976Atmosphere(AbstractAtmosphere):
     """U.S. Standard Atmosphere 1976 (NOAA-S/T 76-1562), 0-1000 km. No parameters."""
 

@@ -4,6 +4,8 @@ References: NIMA TR8350.2, *Department of Defense World Geodetic System 1984*, 3
 B. R. Bowring, "Transformation from spatial to geographical coordinates", Survey Review 23 (1976).
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -45,6 +47,7 @@ def _ecef_ellipsoid(latitude, longitude, altitude, a, f):
     )
 
 
+@final
 class EllipsoidalEarth(AbstractEarth):
     """Rotating oblate ellipsoid (WGS-84 by default). ``omega = 0`` gives a non-rotating Earth."""
 
@@ -63,10 +66,11 @@ class EllipsoidalEarth(AbstractEarth):
     def ecef_from_geodetic(self, latitude, longitude, altitude):
         return _ecef_ellipsoid(latitude, longitude, altitude, self.a, self.f)
 
-    def mean_radius(self):
+    def reference_radius(self):
         return self.a
 
 
+@final
 class SphericalEarth(AbstractEarth):
     """Rotating sphere; altitude is height above the sphere and latitude is geocentric."""
 
@@ -85,10 +89,11 @@ class SphericalEarth(AbstractEarth):
     def ecef_from_geodetic(self, latitude, longitude, altitude):
         return _ecef_ellipsoid(latitude, longitude, altitude, self.radius, 0.0)
 
-    def mean_radius(self):
+    def reference_radius(self):
         return self.radius
 
 
+@final
 class NullEarth(AbstractEarth):
     """Unity transfer: a non-rotating point body. "Altitude" is the distance from the centre, for
     pure two-body problems where no surface is wanted."""
@@ -104,7 +109,7 @@ class NullEarth(AbstractEarth):
     def ecef_from_geodetic(self, latitude, longitude, altitude):
         return _ecef_ellipsoid(latitude, longitude, altitude, 0.0, 0.0)
 
-    def mean_radius(self):
+    def reference_radius(self):
         return jnp.asarray(0.0)
 
 

@@ -6,6 +6,8 @@ a = 6378136.3 m, C̄20 = -0.484165371736e-3, C̄30 = 0.957254173792e-6, C̄40 = 
 Unnormalised zonal coefficients are J_n = -sqrt(2n + 1) C̄_n0.
 """
 
+from typing import final
+
 import math
 
 import equinox as eqx
@@ -37,6 +39,7 @@ def _arr(x):
     return eqx.field(default_factory=lambda: jnp.asarray(x, dtype=float))
 
 
+@final
 class NullGravity(AbstractGravity):
     """Unity transfer: no gravity."""
 
@@ -47,6 +50,7 @@ class NullGravity(AbstractGravity):
         return jnp.asarray(0.0)
 
 
+@final
 class PointMassGravity(AbstractGravity):
     """Central inverse-square field ``-mu r / |r|^3``."""
 
@@ -63,6 +67,7 @@ class PointMassGravity(AbstractGravity):
         return self.gm
 
 
+@final
 class J2Gravity(AbstractGravity):
     """Point mass plus the J2 zonal term, in closed form (Vallado, *Fundamentals of Astrodynamics and
     Applications*, 4th ed., eq. 8-30)."""
@@ -103,6 +108,7 @@ def zonal_potential(r_eci, gm, radius, jn):
     return gm / r * u
 
 
+@final
 class ZonalGravity(AbstractGravity):
     """Zonal harmonics J2, J3, J4: the acceleration is the gradient of :func:`zonal_potential`."""
 

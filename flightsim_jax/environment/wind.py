@@ -3,6 +3,8 @@
 Wind is the velocity of the air relative to the rotating Earth, in local NED components [m/s].
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -11,6 +13,7 @@ from .._math.interp import Table1D
 from ._base import AbstractWind
 
 
+@final
 class NullWind(AbstractWind):
     """Unity transfer: still air (co-rotating with the Earth)."""
 
@@ -18,6 +21,7 @@ class NullWind(AbstractWind):
         return jnp.zeros(3)
 
 
+@final
 class ConstantWind(AbstractWind):
     """Wind constant in NED."""
 
@@ -30,6 +34,7 @@ class ConstantWind(AbstractWind):
         return self.wind_ned * jnp.ones_like(altitude)
 
 
+@final
 class LinearShearWind(AbstractWind):
     """Linear shear ``w(h) = wind_ned_ref + shear_ned (h - h_ref)``."""
 
@@ -45,6 +50,7 @@ class LinearShearWind(AbstractWind):
         return self.wind_ned_ref + self.shear_ned * (altitude - self.h_ref)
 
 
+@final
 class TabulatedWind(AbstractWind):
     """Wind profile interpolated linearly in altitude; end values held outside the table."""
 

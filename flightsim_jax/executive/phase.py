@@ -1,9 +1,12 @@
 """The trajectory-phase executive: a single event-terminated, float64 diffrax solve.
 
 :func:`simulate` integrates one vehicle from ``t0`` to ``t1`` or until a terminating criterion crosses
-zero (root-found with Newton's method for an exact event time, DESIGN 4.5), saving the state and any
+zero (root-found by bisection on the step's dense output for an exact event time, DESIGN 4.5), saving the state and any
 requested outputs on a time grid.
 """
+
+from collections.abc import Callable
+from typing import ClassVar
 
 import diffrax
 import equinox as eqx
@@ -19,15 +22,47 @@ from ..dynamics.vector_field import Models, evaluate, flatten_outputs
 from ..mission.criteria import Criterion
 from ..mission.quantities import quantity_names, quantity_value
 
-EVENT_ROOT_FINDER = optx.Bisection(rtol=1e-14, atol=1e-10, flip=True)
-"""Root finder of every event time. Bisection on the step's dense output is robust where several criteria
-meet (a min() with a kink at the root, where Newton cycles) and converges to within 1e-10 s + 1e-14 t;
-optimistix terminates when both the bracket and |g| are below ``atol``, so ``atol`` must stay above what
-float64 can resolve of a steep normalised criterion. ``flip=True``: every criterion falls through zero
-(events use ``direction=False``), which also keeps batch members without an event well-posed. The event-time gradient comes from the implicit
-function theorem at the root (optimistix's ImplicitAdjoint), whichever root finder found it."""
+class EventBisection(optx.AbstractRootFinder):
+    """Bisection for event times that stops on the width of its bracket alone.
 
-STATUS = {0: "reached t1", 1: "event", 2: "max steps reached", 3: "solver failure"}
+    ``optx.Bisection`` also requires ``|g| < atol`` at the midpoint, which a steep or discontinuous
+    criterion may never meet at float64 resolution: it then runs to its iteration limit, and the "root" it
+    returns is whatever the last midpoint was. Here the bracket ``[lower, upper]`` (``g(lower) > 0 >= g(upper)``,
+    ``flip=True``: criteria fall through zero) halves each iteration until it is narrower than
+    ``atol + rtol |t|`` [s], so a bracket of width ``W`` (at most one solver step) takes exactly
+    ``ceil(log2(W / (atol + rtol |t|)))`` iterations: under 60 for any step of a 1e5 s mission, far inside
+    optimistix's 256-step limit. A root finder that stops at its limit therefore means a broken criterion
+    (e.g. NaN), and the executive reports it as such. The event-time gradient comes from the implicit function
+    theorem at the root (optimistix's ImplicitAdjoint), whichever root finder found it.
+    """
+
+    rtol: float
+    atol: float
+    norm: ClassVar[Callable] = jnp.abs
+
+    def _bisection(self):
+        return optx.Bisection(rtol=self.rtol, atol=self.atol, flip=True)
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        return self._bisection().init(fn, y, args, options, f_struct, aux_struct, tags)
+
+    def step(self, fn, y, args, options, state, tags):
+        return self._bisection().step(fn, y, args, options, state, tags)
+
+    def terminate(self, fn, y, args, options, state, tags):
+        width = jnp.abs(state.upper - state.lower)
+        return width < self.atol + self.rtol * jnp.abs(y), optx.RESULTS.successful
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
+
+
+EVENT_ROOT_FINDER = EventBisection(rtol=1e-14, atol=1e-10)
+"""Root finder of every event time: to within 1e-10 s + 1e-14 t on the step's dense output. Bisection is
+robust where several criteria meet (a min() with a kink at the root, where Newton cycles)."""
+
+STATUS = {0: "reached t1", 1: "event", 2: "max steps reached", 3: "solver failure",
+          4: "event root finding did not converge"}
 """Status codes of :class:`Solution`."""
 
 
@@ -56,7 +91,7 @@ def output_fn(names):
 def available_quantities(models: Models, y0: State) -> set:
     """Every quantity name the given models provide (traced abstractly, nothing compiled)."""
     out = jax.eval_shape(lambda m, y: evaluate(jnp.zeros(()), y, m)[1], models, y0)
-    return quantity_names(flatten_outputs(out)) | {f"extras.{k}" for k in y0.extras}
+    return quantity_names(flatten_outputs(out), tuple(y0.extras))
 
 
 def check_quantity(field: str, name: str, available: set) -> None:
@@ -73,8 +108,8 @@ def _vector_field(t, y, models):
 def _status(result):
     return jnp.select(
         [result == diffrax.RESULTS.successful, result == diffrax.RESULTS.event_occurred,
-         result == diffrax.RESULTS.max_steps_reached],
-        [0, 1, 2],
+         result == diffrax.RESULTS.max_steps_reached, result == diffrax.RESULTS.nonlinear_max_steps_reached],
+        [0, 1, 2, 4],
         3,
     )
 

@@ -2,7 +2,7 @@
 
 A slot whose model changes at events holds a :class:`Switch`: every candidate model used by the mission,
 plus an integer ``index`` leaf that events set. Calls (``__call__`` and any other method of the slot's
-interface, e.g. ``gravity.mu()`` or ``mass.jettison()``) dispatch with ``lax.switch``; under ``vmap`` the
+interface, e.g. ``gravity.mu()`` or ``mass.jettison(m)``) dispatch with ``lax.switch``; under ``vmap`` the
 candidates are all computed and selected, so samples can follow different model sequences.
 """
 
@@ -28,13 +28,8 @@ class Switch(eqx.Module):
         # only reached for names that are not fields: forward the slot interface's methods
         if name.startswith("_") or name in ("candidates", "index"):
             raise AttributeError(name)
-        if not callable(getattr(self.candidates[0], name, None)):
-            raise AttributeError(f"Switch forwards methods only; {name!r} is not a method of the candidates")
+        missing = [type(c).__name__ for c in self.candidates if not callable(getattr(c, name, None))]
+        if missing:
+            raise AttributeError(f"Switch forwards the slot interface's methods only; {name!r} is not a method of "
+                                 f"{missing}")
         return lambda *args: self._dispatch(name, *args)
-
-
-def selected(slot_model, index=None):
-    """The selected candidate of a Switch (concrete index), or the model itself."""
-    if isinstance(slot_model, Switch):
-        return slot_model.candidates[int(jnp.asarray(slot_model.index if index is None else index))]
-    return slot_model

@@ -1,12 +1,18 @@
 """The trajectory executive: phases chained by event-terminated solves (DESIGN 4).
 
 One compiled program per mission structure: a ``lax.scan`` over N-1 event slots (the first event starts
-the trajectory), each slot one ``diffeqsolve`` of the same table-driven vector field. In each phase the
-single real-valued criterion is the minimum of the monitored events' normalised criteria, root-found
-with Newton's method, so event times are exact and differentiable. Which event fired, and what is
-monitored next, follows the seed's sequencing rules (:mod:`flightsim_jax.mission._sequencing`). At each
-event: t⁻ (the state ending the phase) is logged; t⁰ applies state jumps and the event's inputs
-(``params = where(mask[k], table[k], params)``); t⁺ (the state starting the next phase) is logged.
+the trajectory), each slot one trajectory phase, in the seed's order:
+
+1. **phase solve** (:func:`_phase_solve`): one ``diffeqsolve`` of the table-driven vector field, ended by
+   the single real-valued criterion ``min`` over the monitored events' normalised criteria, root-found by
+   bisection (:data:`~flightsim_jax.executive.phase.EVENT_ROOT_FINDER`), so event times are exact and
+   differentiable;
+2. **event selection** (:func:`_select_event`): which event fired at the end of the phase, by the seed's
+   sequencing rules (:mod:`flightsim_jax.mission._sequencing`), or why none did (the trajectory's status);
+3. **t⁰ update** (:func:`_apply_event`): state jumps and the event's inputs
+   (``params = where(mask[k], table[k], params)``);
+4. **logging**: t⁻ (the state ending the phase) and t⁺ (the state starting the next) with their summaries.
+
 Different samples of a ``vmap`` batch may take different event paths without recompiling.
 """
 
@@ -16,34 +22,35 @@ import jax
 import jax.numpy as jnp
 
 from .._config import require_float64
-from .._math.orbits import orbital_elements
 from .._math.quaternion import quat_from_dcm, safe_unit
-from ..dynamics.state import State
 from ..dynamics import vector_field
+from ..dynamics.state import State
 from ..dynamics.vector_field import flatten_outputs
 from ..mission import _sequencing as seq
-from ..mission.build import ANGULAR_RATE_EXTRA, Program
 from ..mission.quantities import quantity_value
 from .phase import EVENT_ROOT_FINDER
+from .program import SOLVERS, Program
 
 UNMONITORED = 1.0e6  # criterion value standing in for events that are not monitored
 IMPACT_SCALE = 1.0e3  # [m], normalises the built-in minimum-altitude criterion
-INITIAL_STEP = 1.0e-2  # first step of every phase [s]; the PID controller grows it (saves diffrax's
+INITIAL_STEP = 1.0e-2  # first step of every adaptive phase [s]; the PID controller grows it (saves diffrax's
 # initial-step probe: two vector-field evaluations, and their compile time)
 EVENT_TOLERANCE = 1.0e-8  # a normalised criterion within this of zero is "at zero"
 
 STATUS = {0: "completed", 1: "no criterion fired before t_max", 2: "phase step budget exceeded",
-          3: "solver failure", 4: "impact (below solver.min_altitude)"}
+          3: "solver failure", 4: "impact (below solver.min_altitude)", 5: "event root finding did not converge"}
 """Per-trajectory status codes of :class:`MissionResult`."""
 
 evaluate = jax.jit(vector_field.evaluate)
 """The vector field as one jitted function: traced once per argument structure and called from every place
 the executive needs it (phase RHS, criteria, root finding, outputs), which roughly halves tracing time."""
 
-SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8}
-
 SUMMARY = ("altitude", "inertial_speed", "earth_relative_speed", "mass", "flight_path_angle",
-           "inertial_flight_path_angle", "dynamic_pressure", "air.mach", "latitude", "longitude")
+           "inertial_flight_path_angle", "dynamic_pressure", "air.mach", "latitude", "longitude",
+           "semi_major_axis", "eccentricity", "inclination", "apoapsis_radius", "periapsis_radius",
+           "argument_of_latitude", "apoapsis_altitude", "periapsis_altitude")
+"""Quantities logged at every event's t⁻ and t⁺ (:mod:`flightsim_jax.mission.quantities`). Apsis altitudes
+are apsis radii less the Earth model's ``reference_radius()`` (the equatorial radius for WGS-84)."""
 
 
 class EventLog(eqx.Module):
@@ -54,7 +61,7 @@ class EventLog(eqx.Module):
     time: jnp.ndarray  # (N,) [s]
     minus: State  # t⁻ states, leaves (N, ...)
     plus: State  # t⁺ states
-    summary_minus: dict  # name -> (N,) at t⁻ (SUMMARY plus orbital elements)
+    summary_minus: dict  # name -> (N,) at t⁻ (SUMMARY)
     summary_plus: dict
     steps: jnp.ndarray  # (N,) solver steps of the phase that ended in this slot
     solver_result: jnp.ndarray  # (N,) diffrax result code of that phase (0: successful or event)
@@ -73,26 +80,18 @@ class MissionResult(eqx.Module):
     history: dict  # name -> (n, ...); nan past the end
 
 
+# --- criteria ---------------------------------------------------------------------------------------
+
+
 def _summary(t, y, out, flat, models):
-    s = {n: quantity_value(n, t, y, out, flat, models) for n in SUMMARY}
-    el = orbital_elements(y.r, y.v, models.gravity.mu())
-    s.update({k: el[k] for k in ("semi_major_axis", "eccentricity", "inclination", "apoapsis_radius",
-                                 "periapsis_radius", "argument_of_latitude")})
-    s["apoapsis_altitude"] = el["apoapsis_radius"] - models.earth.mean_radius()
-    s["periapsis_altitude"] = el["periapsis_radius"] - models.earth.mean_radius()
-    return s
+    return {n: jnp.asarray(quantity_value(n, t, y, out, flat, models), dtype=float) for n in SUMMARY}
 
 
 def _criterion_values(program: Program, t, y, out, flat, models):
     """Raw quantity value of every criterion, shape (C,)."""
-    cache = {}
-    for name in program.layout.criterion_quantity:
-        if name not in cache:
-            if name == "orbits":
-                cache[name] = y.extras[ANGULAR_RATE_EXTRA] / (2 * jnp.pi)
-            else:
-                cache[name] = jnp.asarray(quantity_value(name, t, y, out, flat, models), dtype=float)
-    return jnp.stack([cache[name] for name in program.layout.criterion_quantity])
+    names = program.layout.criterion_quantity
+    values = {n: jnp.asarray(quantity_value(n, t, y, out, flat, models), dtype=float) for n in dict.fromkeys(names)}
+    return jnp.stack([values[n] for n in names])
 
 
 def _event_g(program: Program, values, ref_values, ref_set):
@@ -109,11 +108,103 @@ def _event_g(program: Program, values, ref_values, ref_set):
     return jnp.min(jnp.where(owner, g[:, None], UNMONITORED), axis=0)
 
 
+def _impact_g(program: Program, out):
+    """Normalised height above ``solver.min_altitude`` (the built-in impact criterion)."""
+    if program.layout.min_altitude is None:
+        return jnp.asarray(UNMONITORED)
+    return (out.altitude - program.layout.min_altitude) / IMPACT_SCALE
+
+
 def _instant(program: Program, t, y, models):
     """One evaluation of the vector field at an event: outputs, raw criterion values, summary."""
     _, out = evaluate(t, y, models)
     flat = flatten_outputs(out)
     return out, _criterion_values(program, t, y, out, flat, models), _summary(t, y, out, flat, models)
+
+
+# --- 1. the phase solve -----------------------------------------------------------------------------
+
+
+def _phase_vector_field(t, y, args):
+    models = args[0]
+    return evaluate(t, y, models)[0]
+
+
+def _phase_event(program: Program):
+    """The phase's single terminating criterion: min over monitored events and the impact check."""
+
+    def cond_fn(t, y, args, **kwargs):
+        models, monitored, ref_values, ref_set = args
+        _, out = evaluate(t, y, models)
+        values = _criterion_values(program, t, y, out, flatten_outputs(out), models)
+        g = _event_g(program, values, ref_values, ref_set)
+        return jnp.minimum(jnp.min(jnp.where(monitored, g, UNMONITORED)), _impact_g(program, out))
+
+    return diffrax.Event(cond_fn, root_finder=EVENT_ROOT_FINDER, direction=False)
+
+
+def _phase_solve(program: Program, adjoint, t, y, models, monitored, ref_values, ref_set, skip):
+    """Integrate from ``t`` until the first monitored criterion (or impact) crosses zero, or ``t_max``; a
+    skipped phase (trajectory done, or an event already at zero) has zero length. Saves the end state and,
+    when outputs are requested, the states on the output grid."""
+    lay = program.layout
+    t_end = jnp.where(skip, t, program.t_max)
+    subs = [diffrax.SubSaveAt(t1=True)]
+    if _saves_history(program):
+        subs.append(diffrax.SubSaveAt(ts=jnp.clip(program.grid, t, t_end)))
+    controller = (diffrax.ConstantStepSize() if lay.fixed_step is not None
+                  else diffrax.PIDController(rtol=lay.rtol, atol=lay.atol))
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(_phase_vector_field), SOLVERS[lay.solver](), t, t_end, lay.fixed_step or INITIAL_STEP, y,
+        args=(models, monitored, ref_values, ref_set), saveat=diffrax.SaveAt(subs=subs),
+        stepsize_controller=controller, event=_phase_event(program), max_steps=lay.max_steps, adjoint=adjoint,
+        throw=False,
+    )
+
+
+def _saves_history(program: Program):
+    return bool(program.grid.shape[0]) and bool(program.layout.output_names)
+
+
+def _record_history(program: Program, history, sol, k, t, t_e, done):
+    """Keep the grid states that lie in this phase, and remember the slot whose models were in force."""
+    if not _saves_history(program):
+        return history
+    grid = program.grid
+    in_phase = (~done) & (grid >= t) & (grid <= t_e)
+    states, owner = history
+
+    def keep(new, old):
+        return jnp.where(in_phase.reshape(in_phase.shape + (1,) * (old.ndim - 1)), new, old)
+
+    return jax.tree.map(keep, sol.ys[1], states), jnp.where(in_phase, k, owner)
+
+
+# --- 2. event selection -----------------------------------------------------------------------------
+
+
+def _select_event(program: Program, sol, monitored, trivial, done, g_e, g_impact):
+    """Which event fired at the end of the phase: ``(hit, index, failure status)``.
+
+    The phase ended on its criterion (the root finder converged, or the phase was trivial); the monitored
+    event(s) at the minimum fire, by the sequencing rules. Otherwise the status says why nothing fired: impact,
+    the step budget, ``t_max`` reached, a root finder that did not converge, or another solver failure.
+    """
+    result = sol.result
+    ended = trivial | (result == diffrax.RESULTS.event_occurred)
+    g_min = jnp.minimum(jnp.min(jnp.where(monitored, g_e, UNMONITORED)), g_impact)
+    at_zero = ended & (g_e <= jnp.maximum(g_min, 0.0) + EVENT_TOLERANCE)
+    impact = (~done) & ended & (g_impact <= jnp.maximum(g_min, 0.0) + EVENT_TOLERANCE)
+    hit, index = seq.select_event(program.structure, monitored, at_zero)
+    hit = hit & ~done & ~impact
+    status = jnp.select(
+        [impact, result == diffrax.RESULTS.max_steps_reached, result == diffrax.RESULTS.successful,
+         result == diffrax.RESULTS.nonlinear_max_steps_reached],
+        [4, 2, 1, 5], 3)
+    return hit, jnp.where(hit, index, -1), status
+
+
+# --- 3. t⁰: the event's state jumps and inputs ------------------------------------------------------
 
 
 def velocity_frame(r, v):
@@ -128,11 +219,9 @@ def _apply_event(program: Program, k, t, y, models, out_minus):
     """t⁰ of event ``k``: state jumps, then the event's inputs replace the parameters."""
     # the acting attitude becomes the state's (a no-op in 6DOF; in 3DOF it keeps the attitude at the event)
     y = eqx.tree_at(lambda s: s.q, y, out_minus.q_eci_body)
-    dropped = models.mass.jettison() if hasattr(models.mass, "jettison") else y.m
-    m = jnp.where(program.jettison[k], dropped, y.m) - program.delta_mass[k]
-    h = jnp.cross(y.r, y.v)
+    m = jnp.where(program.jettison[k], models.mass.jettison(y.m), y.m) - program.delta_mass[k]
     vhat = safe_unit(y.v)
-    nhat = safe_unit(h)
+    nhat = safe_unit(jnp.cross(y.r, y.v))
     vnb = jnp.stack([vhat, nhat, jnp.cross(vhat, nhat)], axis=1)  # columns: V, N, B in ECI
     dv = jnp.where(program.delta_v_eci[k], program.delta_v[k], vnb @ program.delta_v[k])
     y = eqx.tree_at(lambda s: (s.m, s.v), y, (m, y.v + dv))
@@ -151,9 +240,7 @@ def _apply_event(program: Program, k, t, y, models, out_minus):
     return y, new
 
 
-def _phase_vector_field(t, y, args):
-    models = args[0]
-    return evaluate(t, y, models)[0]
+# --- the trajectory executive -----------------------------------------------------------------------
 
 
 def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdjoint | None = None) -> MissionResult:
@@ -169,134 +256,89 @@ def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdj
     return _run(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint())
 
 
+def _ref_update(program: Program, values, index, ref_values, ref_set):
+    """Criteria measured ``since`` event ``index`` take their reference values at its t⁺."""
+    hit = jnp.asarray(program.layout.criterion_since, dtype=jnp.int32) == index
+    return jnp.where(hit, values, ref_values), ref_set | hit
+
+
 @eqx.filter_jit
 def _run(program: Program, progress, adjoint) -> MissionResult:
     lay = program.layout
     s = program.structure
     n = len(lay.event_names)
-    ncrit = len(lay.criterion_event)
-    solver = SOLVERS[lay.solver]()
-    controller = (diffrax.ConstantStepSize() if lay.fixed_step is not None
-                  else diffrax.PIDController(rtol=lay.rtol, atol=lay.atol))
-    since = jnp.asarray(lay.criterion_since, dtype=jnp.int32)
-    names = lay.output_names
-    grid = program.grid
-
-    def outputs_fn(t, y, args):
-        models = args[0]
-        _, out = evaluate(t, y, models)
-        flat = flatten_outputs(out)
-        return {nm: jnp.asarray(quantity_value(nm, t, y, out, flat, models), dtype=float) for nm in names}
-
-    def impact_g(out):
-        if lay.min_altitude is None:
-            return jnp.asarray(UNMONITORED)
-        return (out.altitude - lay.min_altitude) / IMPACT_SCALE
-
-    def cond_fn(t, y, args, **kwargs):
-        models, monitored, ref_values, ref_set = args
-        _, out = evaluate(t, y, models)
-        values = _criterion_values(program, t, y, out, flatten_outputs(out), models)
-        g = _event_g(program, values, ref_values, ref_set)
-        return jnp.minimum(jnp.min(jnp.where(monitored, g, UNMONITORED)), impact_g(out))
-
-    event = diffrax.Event(cond_fn, root_finder=EVENT_ROOT_FINDER, direction=False)
-
-    def ref_update(values, index, ref_values, ref_set):
-        hit = since == index
-        return jnp.where(hit, values, ref_values), ref_set | hit
-
-    # the first event: its inputs are already in program.models; its t⁺ starts the trajectory
-    t = program.t0
-    y = program.y0
-    models = program.models
-    ref_values = jnp.zeros(ncrit)
-    ref_set = since < 0
-    _, values0, summary0 = _instant(program, t, y, models)
-    ref_values, ref_set = ref_update(values0, jnp.asarray(0, jnp.int32), ref_values, ref_set)
-    fired, last_primary, done = seq.initial_state(s)
-    # the time history: states on the grid, and the slot whose models were in force there
-    history = (jax.tree.map(lambda a: jnp.zeros(grid.shape + a.shape, a.dtype), y),
-               jnp.full(grid.shape, -1, jnp.int32))
-    status = jnp.asarray(0)
 
     def slot(carry, k):
         t, y, models, values, fired, last_primary, done, ref_values, ref_set, history, status = carry
         monitored = seq.monitored_mask(s, fired, last_primary)
-        g0 = _event_g(program, values, ref_values, ref_set)
-        trivial = jnp.any(monitored & (g0 <= EVENT_TOLERANCE))
-        skip = done | trivial
-        t_end = jnp.where(skip, t, program.t_max)
-        subs = [diffrax.SubSaveAt(t1=True)]
-        if grid.shape[0] and names:
-            subs.append(diffrax.SubSaveAt(ts=jnp.clip(grid, t, t_end)))
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_phase_vector_field), solver, t, t_end, lay.fixed_step or INITIAL_STEP, y,
-            args=(models, monitored, ref_values, ref_set),
-            saveat=diffrax.SaveAt(subs=subs),
-            stepsize_controller=controller,
-            event=event, max_steps=lay.max_steps, adjoint=adjoint, throw=False,
-        )
+        trivial = jnp.any(monitored & (_event_g(program, values, ref_values, ref_set) <= EVENT_TOLERANCE))
+        # 1. phase solve
+        sol = _phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, done | trivial)
         t_e = sol.ts[0][-1]
         y_minus = jax.tree.map(lambda a: a[-1], sol.ys[0])
-        if len(subs) > 1:
-            in_phase = (~done) & (grid >= t) & (grid <= t_e)
-            states, owner = history
-            states = jax.tree.map(lambda new, old: jnp.where(in_phase.reshape(in_phase.shape + (1,) * (old.ndim - 1)),
-                                                             new, old), sol.ys[1], states)
-            history = (states, jnp.where(in_phase, k, owner))
-        # which event fired
+        history = _record_history(program, history, sol, k, t, t_e, done)
+        # 2. event selection
         out_minus, values_minus, summary_minus = _instant(program, t_e, y_minus, models)
-        g_e = _event_g(program, values_minus, ref_values, ref_set)
-        # the phase ended on its criterion (a root finder that stopped at its iteration limit still
-        # located the crossing); the event(s) at the minimum of the monitored criteria fire
-        ended = trivial | (sol.result == diffrax.RESULTS.event_occurred) | (
-            sol.result == diffrax.RESULTS.nonlinear_max_steps_reached)
-        g_impact = impact_g(out_minus)
-        g_min = jnp.minimum(jnp.min(jnp.where(monitored, g_e, UNMONITORED)), g_impact)
-        at_zero = ended & (g_e <= jnp.maximum(g_min, 0.0) + EVENT_TOLERANCE)
-        impact = (~done) & ended & (g_impact <= jnp.maximum(g_min, 0.0) + EVENT_TOLERANCE)
-        hit, index = seq.select_event(s, monitored, at_zero)
-        hit = hit & ~done & ~impact
-        index = jnp.where(hit, index, -1)
+        hit, index, phase_status = _select_event(program, sol, monitored, trivial, done,
+                                                 _event_g(program, values_minus, ref_values, ref_set),
+                                                 _impact_g(program, out_minus))
         failed = (~done) & (~hit)
-        phase_status = jnp.select(
-            [impact, sol.result == diffrax.RESULTS.max_steps_reached, sol.result == diffrax.RESULTS.successful],
-            [4, 2, 1], 3)
         status = jnp.where(failed & (status == 0), phase_status, status)
+        # 3. t⁰ update (only where an event fired)
         y_plus, models_plus = _apply_event(program, jnp.clip(index, 0, n - 1), t_e, y_minus, models, out_minus)
         y_plus = jax.tree.map(lambda a, b: jnp.where(hit, a, b), y_plus, y_minus)
         models_plus = jax.tree.map(lambda a, b: jnp.where(hit, a, b), models_plus, models)
-        y_minus = eqx.tree_at(lambda st: st.q, y_minus, out_minus.q_eci_body)  # log the acting attitude (3DOF)
+        # 4. logging: t⁻ with the acting attitude (3DOF), t⁺
+        y_minus = eqx.tree_at(lambda st: st.q, y_minus, out_minus.q_eci_body)
         _, values_plus, summary_plus = _instant(program, t_e, y_plus, models_plus)
-        ref_values, ref_set = ref_update(values_plus, index, ref_values, ref_set)
+        ref_values, ref_set = _ref_update(program, values_plus, index, ref_values, ref_set)
         fired, last_primary, done_new = seq.update(s, fired, last_primary, index)
         if progress is not None:
             jax.debug.callback(lambda i, te: progress(lay.event_names[int(i)], float(te)) if i >= 0 else None,
                                index, t_e)
+        solver_result = jnp.where(sol.result == diffrax.RESULTS.event_occurred, 0, sol.result._value)
         row = (index, jnp.where(hit, t_e, jnp.nan), y_minus, y_plus, summary_minus, summary_plus, models,
-               sol.stats["num_steps"], jnp.where(sol.result == diffrax.RESULTS.event_occurred, 0,
-                                                  sol.result._value))
-        carry = (t_e, y_plus, models_plus, values_plus, fired, last_primary, done | done_new | failed, ref_values, ref_set,
-                 history, status)
+               sol.stats["num_steps"], solver_result)
+        carry = (t_e, y_plus, models_plus, values_plus, fired, last_primary, done | done_new | failed, ref_values,
+                 ref_set, history, status)
         return carry, row
 
+    # the first event: its inputs are already in program.models; its t⁺ starts the trajectory
+    t, y, models = program.t0, program.y0, program.models
+    _, values0, summary0 = _instant(program, t, y, models)
+    ref_values, ref_set = _ref_update(program, values0, jnp.asarray(0, jnp.int32), jnp.zeros_like(values0),
+                                      jnp.asarray(lay.criterion_since) < 0)
+    fired, last_primary, done = seq.initial_state(s)
+    # the time history: states on the grid, and the slot whose models were in force there
+    history = (jax.tree.map(lambda a: jnp.zeros(program.grid.shape + a.shape, a.dtype), y),
+               jnp.full(program.grid.shape, -1, jnp.int32))
     first_row = (jnp.asarray(0, jnp.int32), t, y, y, summary0, summary0, models, jnp.asarray(0),
                  jnp.asarray(0, jnp.int32))
-    carry = (t, y, models, values0, fired, last_primary, done, ref_values, ref_set, history, status)
+    carry = (t, y, models, values0, fired, last_primary, done, ref_values, ref_set, history, jnp.asarray(0))
     carry, rows = jax.lax.scan(slot, carry, jnp.arange(1, n, dtype=jnp.int32))
     t_f, y_f, _, _, fired, _, done, _, _, (states, owner), status = carry
     rows = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first_row, rows)
     index, time, minus, plus, sm, sp, phase_models, steps, result_codes = rows
-    # outputs on the grid, each from the models of the phase it lies in (slot k's phase ends at its event)
-    if grid.shape[0] and names:
-        point_models = jax.tree.map(lambda a: a[jnp.clip(owner, 0, n - 1)], phase_models)
-        values = jax.vmap(lambda tt, yy, mm: outputs_fn(tt, yy, (mm,)))(grid, states, point_models)
-        history = {k: jnp.where((owner >= 0).reshape(owner.shape + (1,) * (v.ndim - 1)), v, jnp.nan)
-                   for k, v in values.items()}
-    else:
-        history = {}
+    history = _history_outputs(program, states, owner, phase_models)
     event_time = jnp.full(n, jnp.nan).at[jnp.where(index >= 0, index, n)].set(time, mode="drop")
     status = jnp.where((status == 0) & ~fired[s.last_op], 1, status)
-    return MissionResult(status, t_f, y_f, fired, event_time, EventLog(index, time, minus, plus, sm, sp, steps, result_codes), grid,
-                         history)
+    log = EventLog(index, time, minus, plus, sm, sp, steps, result_codes)
+    return MissionResult(status, t_f, y_f, fired, event_time, log, program.grid, history)
+
+
+def _history_outputs(program: Program, states, owner, phase_models):
+    """The requested outputs on the grid, each from the models of the phase it lies in (slot k's phase ends
+    at its event); nan outside the flight. Evaluated after the flight in one vmapped pass."""
+    if not _saves_history(program):
+        return {}
+    names = program.layout.output_names
+    point_models = jax.tree.map(lambda a: a[jnp.clip(owner, 0, len(program.layout.event_names) - 1)], phase_models)
+
+    def outputs(t, y, models):
+        _, out = evaluate(t, y, models)
+        flat = flatten_outputs(out)
+        return {nm: jnp.asarray(quantity_value(nm, t, y, out, flat, models), dtype=float) for nm in names}
+
+    values = jax.vmap(outputs)(program.grid, states, point_models)
+    flying = owner >= 0
+    return {k: jnp.where(flying.reshape(flying.shape + (1,) * (v.ndim - 1)), v, jnp.nan) for k, v in values.items()}

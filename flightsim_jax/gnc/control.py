@@ -1,10 +1,13 @@
 """Control models."""
 
+from typing import final
+
 import jax.numpy as jnp
 
 from ._base import AbstractControl, ControlOut
 
 
+@final
 class NullControl(AbstractControl):
     """Unity transfer: the commanded attitude and throttle are achieved exactly, no control moment."""
 

@@ -22,6 +22,8 @@ Introduction to the Mathematics and Methods of Astrodynamics*, rev. ed. (AIAA, 1
 velocity-to-be-gained chapter (explicit velocity-required steering).
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -107,6 +109,7 @@ def smooth_kick(x, kick, d):
 # --- open-loop programs ------------------------------------------------------------------------
 
 
+@final
 class ConstantAttitude(AbstractGuidance):
     """Attitude fixed in inertial space: 3-2-1 Euler angles relative to a reference frame fixed in ECI.
 
@@ -129,6 +132,7 @@ class ConstantAttitude(AbstractGuidance):
         return attitude_command(attitude_from_euler(self.q_eci_ref, self.roll, self.pitch, self.yaw), self.throttle)
 
 
+@final
 class VerticalRise(AbstractGuidance):
     """Body x along the local geodetic up: ``q_eci_body = q_eci_ned ⊗ q(roll, 90°, azimuth)``.
 
@@ -150,6 +154,7 @@ class VerticalRise(AbstractGuidance):
         return attitude_command(q, self.throttle)
 
 
+@final
 class PitchOver(AbstractGuidance):
     """Pitch-over (kick) manoeuvre relative to the local NED frame, yaw = ``azimuth``, roll 0.
 
@@ -183,6 +188,7 @@ class PitchOver(AbstractGuidance):
         return attitude_command(attitude_from_euler(nav.q_eci_ned, 0.0, pitch, self.azimuth), self.throttle)
 
 
+@final
 class ZeroLift(AbstractGuidance):
     """Gravity turn: body x along the Earth-relative velocity (zero angle of attack in still air).
 
@@ -202,6 +208,7 @@ class ZeroLift(AbstractGuidance):
         return attitude_command(attitude_along(nav.q_eci_ned, nav.v_rel_eci), self.throttle)
 
 
+@final
 class LinearTangent(AbstractGuidance):
     """Linear-tangent steering: ``tan(pitch) = a + b (t - t_ref)``, relative to a frame fixed in ECI.
 
@@ -227,6 +234,7 @@ class LinearTangent(AbstractGuidance):
         return attitude_command(attitude_from_euler(self.q_eci_ref, 0.0, pitch, self.yaw), self.throttle)
 
 
+@final
 class PitchProgram(AbstractGuidance):
     """Tabulated pitch against time since ``t_ref``, relative to a frame fixed in ECI, yaw fixed, roll 0.
 
@@ -287,6 +295,7 @@ def velocity_required_steering(r, v, gravity, mu, mass, target_radius, thrust, r
     return v_go, direction, t_go
 
 
+@final
 class VelocityRequired(AbstractGuidance):
     """Explicit velocity-required steering into a circular orbit of radius ``target_radius`` [m].
 
@@ -348,6 +357,7 @@ class VelocityRequired(AbstractGuidance):
         return attitude_command(attitude_along(nav.q_eci_ned, direction), self.throttle, v_go)
 
 
+@final
 class NullGuidance(AbstractGuidance):
     """Unity transfer: no steering (hold the current attitude), full throttle."""
 

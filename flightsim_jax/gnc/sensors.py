@@ -1,8 +1,11 @@
 """Sensor models."""
 
+from typing import final
+
 from ._base import AbstractSensors
 
 
+@final
 class NullSensors(AbstractSensors):
     """Unity transfer: ideal navigation (the flight software sees the true state)."""
 

@@ -15,12 +15,17 @@ import numpy as np
 
 from .._checks import InputError
 from .._math.interp import Table1D
+from .._math.quaternion import quat_multiply
 from ..dynamics.state import initial_state
 from ..dynamics.vector_field import SLOTS, Models
+from ..environment.earth import q_ecef_ned, q_eci_ecef
+from ..executive.phase import available_quantities, check_quantity
+from ..executive.program import SOLVERS, Layout, Program
 from ..executive.switch import Switch
 from ..registry import DEFAULTS, FIXED_SLOTS, MODELS
 from . import _sequencing as seq
 from .criteria import DIRECTIONS
+from .quantities import ANGULAR_RATE_EXTRA
 from .spec import EVENT_CLASSES, MissionSpec
 
 ANGLE_SUFFIX = "_deg"
@@ -30,48 +35,6 @@ time; an attitude reference ``q_eci_ref = "event_attitude"`` takes the acting at
 ``"event_velocity"`` the velocity frame at t⁻ (body x along the inertial velocity, z toward the Earth);
 ``"launch"`` (the default) is the launch-site NED frame at the initial epoch."""
 DELTA_V_FRAMES = ("vnb", "eci")
-ANGULAR_RATE_EXTRA = "angular_rate"  # integrated |r x v| / r^2: the angle travelled [rad]
-
-
-class Layout(eqx.Module):
-    """Static structure of a compiled mission (hashable; changing it means a new compile)."""
-
-    event_names: tuple = eqx.field(static=True)
-    event_classes: tuple = eqx.field(static=True)
-    criterion_event: tuple = eqx.field(static=True)  # event index of each criterion
-    criterion_quantity: tuple = eqx.field(static=True)
-    criterion_direction: tuple = eqx.field(static=True)
-    criterion_since: tuple = eqx.field(static=True)  # reference event index or -1
-    output_names: tuple = eqx.field(static=True)
-    switched_slots: tuple = eqx.field(static=True)
-    candidate_names: tuple = eqx.field(static=True)  # per slot: tuple of model names
-    solver: str = eqx.field(static=True)
-    rtol: float = eqx.field(static=True)
-    atol: float = eqx.field(static=True)
-    max_steps: int = eqx.field(static=True)
-    min_altitude: float | None = eqx.field(static=True)
-    fixed_step: float | None = eqx.field(static=True)  # constant step [s], or None for adaptive control
-
-
-class Program(eqx.Module):
-    """A mission ready to run: every array a leaf (dispersable under ``vmap``, differentiable)."""
-
-    layout: Layout
-    structure: seq.EventStructure
-    models: Models  # models and parameters after t⁰ of the first event
-    table: Models  # leaves stacked over events: the value each event sets
-    mask: Models  # bool leaves stacked over events: which leaves each event sets
-    from_event: Models  # int leaves: FROM_EVENT code of values the event supplies itself (0: none)
-    criterion_target: jnp.ndarray  # (C,)
-    criterion_scale: jnp.ndarray  # (C,)
-    jettison: jnp.ndarray  # (N,) bool
-    delta_mass: jnp.ndarray  # (N,) [kg]
-    delta_v: jnp.ndarray  # (N, 3) [m/s]
-    delta_v_eci: jnp.ndarray  # (N,) bool: delta_v in ECI (else VNB)
-    y0: object  # State
-    t0: jnp.ndarray  # [s]
-    t_max: jnp.ndarray  # [s]
-    grid: jnp.ndarray  # output grid [s]
 
 
 # --- parameters ----------------------------------------------------------------------------------
@@ -179,12 +142,36 @@ def _leaf_flags(model, fields_set):
     return _leaf_codes(model, {f: True for f in fields_set}, False)
 
 
-# --- build ---------------------------------------------------------------------------------------
+# --- build: input processing, step by step ---------------------------------------------------------
 
 
 def build_mission(spec: MissionSpec) -> Program:
-    """Validate ``spec`` and compress it into a :class:`Program`. Raises :class:`InputError`."""
+    """Validate ``spec`` and compress it into a :class:`Program`. Raises :class:`InputError`.
+
+    The seed's input processing, in order: the event sequence and its classes; shared tables; each event's
+    model selections and parameters per slot; the data region (tables stacked over events with masks);
+    the initial state; the criteria; the state jumps; the solver settings and the output grid.
+    """
     events = list(spec.events)
+    structure = _event_sequence(events)
+    names = [e.name for e in events]
+    tables = _shared_tables(spec)
+    launch_frame = _launch_frame(spec, events)
+    selection = _model_selection(events, tables, launch_frame)
+    table, mask, from_event, models0 = _data_region(events, selection)
+    t0 = float(spec.initial.get("t0", 0.0))
+    models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0,
+                           jax.tree.map(lambda c: c[0], from_event))
+    y0 = _initial_state(spec, models0)
+    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates)
+    jettison, dmass, dv, dv_eci = _jumps(events, selection)
+    grid = _output_grid(spec, t0)
+    return Program(layout, structure, models0, table, mask, from_event, targets, scales, jettison, dmass, dv, dv_eci,
+                   y0, jnp.asarray(t0), jnp.asarray(float(spec.solver.t_max)), jnp.asarray(grid))
+
+
+def _event_sequence(events):
+    """Names, classes and the sequencing structure of the events (DESIGN 4.2)."""
     if not events:
         raise InputError("events: a mission needs at least one event")
     names = [e.name for e in events]
@@ -197,25 +184,39 @@ def build_mission(spec: MissionSpec) -> Program:
             raise InputError(f"events[{i}] ({e.name}).class: unknown event class {e.event_class!r} "
                              f"(classes: {list(EVENT_CLASSES)})")
     try:
-        structure = seq.event_structure([e.event_class for e in events], names=names)
+        return seq.event_structure([e.event_class for e in events], names=names)
     except ValueError as err:
         raise InputError(f"events: {err}") from None
+
+
+def _shared_tables(spec):
+    """``[tables.NAME]`` -> :class:`Table1D` (checked: monotonic breakpoints, matching lengths)."""
     tables = {}
     for tname, t in spec.tables.items():
         if not isinstance(t, dict) or set(t) != {"breakpoints", "values"}:
             raise InputError(f"tables.{tname}: expected breakpoints = [...] and values = [...]")
         tables[tname] = Table1D(t["breakpoints"], t["values"], name=f"tables.{tname}")
+    return tables
 
-    # which models each slot uses, in input order, and the parameters each event sets
-    launch_frame = _launch_frame(spec, events)
+
+@dataclasses.dataclass
+class _Selection:
+    """Which models each slot uses, and what each event gives them (input order)."""
+
+    candidates: dict  # slot -> [model names], the first event's (or the default) first
+    selects: list  # per event: slot -> model name selected there
+    given: list  # per event: (slot, model) -> (params given, {field: FROM_EVENT code})
+    first_complete: dict  # (slot, model) -> its parameters when first selected
+
+
+def _model_selection(events, tables, launch_frame) -> _Selection:
+    """Each event's model selections and parameters, checked: known slots, models and parameters; a model is
+    complete (every required parameter given) when it is selected; fixed slots keep their model."""
     current = dict(DEFAULTS)
-    candidates = {s: [DEFAULTS[s]] for s in SLOTS}
+    sel = _Selection({s: [DEFAULTS[s]] for s in SLOTS}, [], [], {})
     cumulative = {}  # (slot, model) -> params so far, in input order
-    first_complete = {}  # (slot, model) -> params when the model is first selected
-    selects = []  # per event: slot -> selected model name
-    sets = []  # per event: (slot, model) -> set of field names given
     for k, e in enumerate(events):
-        sel, given = {}, {}
+        selects, given = {}, {}
         for slot, inp in e.inputs.items():
             path = f"events[{k}] ({e.name}).{slot}"
             if slot not in MODELS:
@@ -225,102 +226,101 @@ def build_mission(spec: MissionSpec) -> Program:
             if inp.model is not None:
                 if k > 0 and slot in FIXED_SLOTS and name != current[slot]:
                     raise InputError(f"{path}.model: the {slot} model cannot change after the first event")
-                sel[slot] = name
+                selects[slot] = name
                 current[slot] = name
                 if k == 0:
-                    candidates[slot] = [name]
-                elif name not in candidates[slot]:
-                    candidates[slot].append(name)
+                    sel.candidates[slot] = [name]
+                elif name not in sel.candidates[slot]:
+                    sel.candidates[slot].append(name)
             params, captured = _normalise_params(path, cls, inp.params, tables, launch_frame)
             cumulative.setdefault((slot, name), {}).update(params)
             given[(slot, name)] = (params, captured)
             if inp.model is not None:
                 _instantiate(path, cls, cumulative[(slot, name)])  # complete and valid when selected
-                first_complete.setdefault((slot, name), dict(cumulative[(slot, name)]))
-        selects.append(sel)
-        sets.append(given)
+                sel.first_complete.setdefault((slot, name), dict(cumulative[(slot, name)]))
+        sel.selects.append(selects)
+        sel.given.append(given)
+    return sel
 
-    # candidate instances as they stand after each event (input order)
+
+def _data_region(events, sel: _Selection):
+    """The data region of DESIGN 4.4: every candidate model as it stands after each event, stacked over
+    events (``table``), with the leaves each event sets (``mask``) and the values it supplies itself
+    (``from_event`` codes). Returns ``(table, mask, from_event, models after the first event)``."""
     running, captured_running = {}, {}
-    per_event_models, per_event_mask, per_event_time = [], [], []
+    per_event_models, per_event_mask, per_event_code = [], [], []
     for k, e in enumerate(events):
-        for key, (given_k, captured_k) in sets[k].items():
+        for key, (given_k, captured_k) in sel.given[k].items():
             running.setdefault(key, {}).update(given_k)
             captured_running.setdefault(key, {})
             for f in given_k:  # an explicit value ends an earlier "from the event" rule; a new rule starts one
                 captured_running[key].pop(f, None)
             captured_running[key].update(captured_k)
-        slots_k, mask_k, time_k = {}, {}, {}
+        slots_k, mask_k, code_k = {}, {}, {}
         for slot in SLOTS:
-            insts, masks, times = [], [], []
-            for name in candidates[slot]:
-                cls = MODELS[slot][name]
-                key = (slot, name)
-                params = dict(first_complete.get(key, {}))
-                params.update(running.get(key, {}))
-                # values are the ones in force after event k; before a model is first set, its first values
-                inst = _instantiate(f"{slot}.{name}", cls, params)
-                chosen = selects[k].get(slot) == name
-                fields_set, captured = sets[k].get(key, (set(), {}))
-                fields_set = set(fields_set)
-                if chosen:
-                    fields_set |= set(params)  # selecting a model (re)initialises all its given parameters
-                codes = dict(captured_running.get(key, {})) if chosen else dict(captured)
-                if (chosen or fields_set) and "t_ref" in _fields(cls) and "t_ref" not in sets[k].get(key, ({},))[0]:
-                    codes["t_ref"] = FROM_EVENT["time"]
-                    fields_set.add("t_ref")
-                fields_set |= set(codes)
+            insts, masks, codes_ = [], [], []
+            for name in sel.candidates[slot]:
+                inst, fields_set, codes = _candidate_after_event(sel, k, slot, name, running, captured_running)
                 insts.append(inst)
                 masks.append(_leaf_flags(inst, fields_set))
-                times.append(_leaf_codes(inst, codes))
-            if len(candidates[slot]) > 1:
-                idx = candidates[slot].index(selects[k].get(slot, candidates[slot][0]))
+                codes_.append(_leaf_codes(inst, codes))
+            if len(sel.candidates[slot]) > 1:
+                idx = sel.candidates[slot].index(sel.selects[k].get(slot, sel.candidates[slot][0]))
                 slots_k[slot] = Switch(tuple(insts), jnp.asarray(idx, dtype=jnp.int32))
-                mask_k[slot] = Switch(tuple(masks), slot in selects[k])
-                time_k[slot] = Switch(tuple(times), 0)
+                mask_k[slot] = Switch(tuple(masks), slot in sel.selects[k])
+                code_k[slot] = Switch(tuple(codes_), 0)
             else:
-                slots_k[slot], mask_k[slot], time_k[slot] = insts[0], masks[0], times[0]
+                slots_k[slot], mask_k[slot], code_k[slot] = insts[0], masks[0], codes_[0]
         per_event_models.append(Models(**slots_k))
         per_event_mask.append(Models(**mask_k))
-        per_event_time.append(Models(**time_k))
+        per_event_code.append(Models(**code_k))
+    if any(c > 1 for c in jax.tree.leaves(per_event_code[0])):
+        raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity' needs a state "
+                         "before the event; use 'launch' at the first event")
 
     def stack(trees):
         return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
-    table = stack(per_event_models)
-    mask = stack(per_event_mask)
-    from_event = stack(per_event_time)
-    models0 = per_event_models[0]
-    t0 = float(spec.initial.get("t0", 0.0))
-    if any(c > 1 for c in jax.tree.leaves(per_event_time[0])):
-        raise InputError(f"events[0] ({names[0]}): q_eci_ref 'event_attitude'/'event_velocity' needs a state "
-                         "before the event; use 'launch' at the first event")
-    models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0, per_event_time[0])
+    return stack(per_event_models), stack(per_event_mask), stack(per_event_code), per_event_models[0]
 
-    y0 = _initial_state(spec, models0)
-    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, candidates, structure)
-    jettison, dmass, dv, dv_eci = _jumps(events)
+
+def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_running):
+    """Candidate model ``name`` of ``slot`` as it stands after event ``k`` (before it is first set: its first
+    values), the fields event ``k`` sets in it, and the FROM_EVENT codes of the values the event supplies."""
+    cls = MODELS[slot][name]
+    key = (slot, name)
+    params = dict(sel.first_complete.get(key, {}))
+    params.update(running.get(key, {}))
+    inst = _instantiate(f"{slot}.{name}", cls, params)
+    chosen = sel.selects[k].get(slot) == name
+    given, captured = sel.given[k].get(key, ({}, {}))
+    fields_set = set(given)
+    if chosen:
+        fields_set |= set(params)  # selecting a model (re)initialises all its given parameters
+    codes = dict(captured_running.get(key, {})) if chosen else dict(captured)
+    if (chosen or fields_set) and "t_ref" in _fields(cls) and "t_ref" not in given:
+        codes["t_ref"] = FROM_EVENT["time"]
+        fields_set.add("t_ref")
+    fields_set |= set(codes)
+    return inst, fields_set, codes
+
+
+def _output_grid(spec, t0):
+    """Solver settings checked, and the output grid [s] (``output.dt = 0``: none)."""
     s = spec.solver
     if not (s.rtol > 0 and s.atol > 0 and s.max_steps > 0 and s.t_max > t0):
         raise InputError("solver: rtol, atol, max_steps must be > 0 and t_max > initial t0")
     if s.fixed_step is not None and not (np.isfinite(s.fixed_step) and s.fixed_step > 0):
         raise InputError(f"solver.fixed_step: must be a step > 0 s, or left out for adaptive steps (got {s.fixed_step!r})")
-    from ..executive.trajectory import SOLVERS
-
     if s.solver not in SOLVERS:
         raise InputError(f"solver.solver: unknown solver {s.solver!r} (solvers: {sorted(SOLVERS)})")
     if spec.output.dt < 0:
         raise InputError("output.dt: must be >= 0 (0 saves no time history)")
-    grid = np.arange(t0, s.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
-    return Program(layout, structure, models0, table, mask, from_event, targets, scales, jettison, dmass, dv, dv_eci,
-                   y0, jnp.asarray(t0), jnp.asarray(float(s.t_max)), jnp.asarray(grid))
+    return np.arange(t0, s.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
 
 
 def _launch_frame(spec, events):
     """q_eci_ned of the launch site at the initial epoch (the default attitude reference)."""
-    from .._math.quaternion import quat_multiply
-    from ..environment.earth import q_eci_ecef, q_ecef_ned
-
     ini = spec.initial
     earth_in = events[0].inputs.get("earth")
     name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
@@ -352,10 +352,10 @@ def _initial_state(spec, models0):
         raise InputError(f"initial: {err}") from None
 
 
-def _criteria_layout(spec, events, names, models0, y0, candidates, structure):
-    from ..executive.phase import available_quantities, check_quantity
-
-    available = available_quantities(models0, y0) | {"orbits"}
+def _criteria_layout(spec, events, names, models0, y0, candidates):
+    """Every criterion checked (a known quantity, direction, reference event; finite target, positive scale)
+    and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
+    available = available_quantities(models0, y0)
     ev, qty, direc, since, targets, scales = [], [], [], [], [], []
     for k, e in enumerate(events):
         if k > 0 and not e.criteria:
@@ -391,21 +391,26 @@ def _criteria_layout(spec, events, names, models0, y0, candidates, structure):
 
 
 def _check_outputs(spec, available):
-    from ..executive.phase import check_quantity
-
     for name in spec.output.quantities:
         check_quantity("output.quantities", name, available)
     return spec.output.quantities
 
 
-def _jumps(events):
+def _jumps(events, sel: _Selection):
+    """The state jumps of each event's t⁰: jettison (only where the mass model in force has stages),
+    delta_mass [kg], delta_v [m/s] and its frame."""
     n = len(events)
+    mass_model = DEFAULTS["mass"]
     jettison = np.zeros(n, bool)
     dmass = np.zeros(n)
     dv = np.zeros((n, 3))
     dv_eci = np.zeros(n, bool)
     for k, e in enumerate(events):
         path = f"events[{k}] ({e.name})"
+        mass_model = sel.selects[k].get("mass", mass_model)
+        if e.jettison and not MODELS["mass"][mass_model].has_stages:
+            raise InputError(f"{path}.jettison: the mass model in force ({mass_model!r}) has no stages to drop "
+                             f"(stages: {sorted(n for n, c in MODELS['mass'].items() if c.has_stages)})")
         jettison[k] = bool(e.jettison)
         if not (np.isfinite(e.delta_mass) and e.delta_mass >= 0):
             raise InputError(f"{path}.delta_mass: must be >= 0 kg (got {e.delta_mass})")

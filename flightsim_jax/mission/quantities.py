@@ -1,19 +1,28 @@
-"""Named quantities that criteria test and output requests save.
+"""Named quantities that criteria test and output requests save: the one definition of each.
 
 A quantity is any name of :func:`flightsim_jax.dynamics.vector_field.flatten_outputs` (``"altitude"``,
 ``"air.mach"``, ``"guidance.v_go_magnitude"`` …), an integrated extra (``"extras.NAME"``), or one of the
-derived quantities below. SI units throughout.
+derived quantities of :data:`DERIVED`. SI units throughout.
+
+Orbital elements are two-body elements about the gravity model's ``mu()`` (Vallado's RV2COE,
+:func:`flightsim_jax._math.orbits.orbital_elements`). Apsis *altitudes* are apsis radii less the Earth
+model's :meth:`~flightsim_jax.environment._base.AbstractEarth.reference_radius` (the equatorial radius of
+WGS-84), not geodetic heights.
 """
 
 import jax.numpy as jnp
 
 from .._math.orbits import orbital_elements
 
+ANGULAR_RATE_EXTRA = "angular_rate"
+"""The integrated output ``|r x v| / r^2`` [rad/s]: the angle the radius vector has travelled [rad]. Missions
+integrate it from the first event (see :func:`flightsim_jax.mission.build.build_mission`); ``orbits`` needs it."""
 
-def _orbit(key, minus_radius=False):
+
+def _element(key, minus_radius=False):
     def f(t, y, out, models):
         el = orbital_elements(y.r, y.v, models.gravity.mu())[key]
-        return el - models.earth.mean_radius() if minus_radius else el
+        return el - models.earth.reference_radius() if minus_radius else el
 
     return f
 
@@ -25,20 +34,28 @@ DERIVED = {
     "propellant": lambda t, y, out, models: out.mass.propellant,
     "mach": lambda t, y, out, models: out.air.mach,
     "dynamic_pressure": lambda t, y, out, models: out.air.dynamic_pressure,
-    "apoapsis_altitude": _orbit("apoapsis_radius", True),
-    "periapsis_altitude": _orbit("periapsis_radius", True),
-    "semi_major_axis": _orbit("semi_major_axis"),
-    "eccentricity": _orbit("eccentricity"),
-    "inclination": _orbit("inclination"),
-    "argument_of_latitude": _orbit("argument_of_latitude"),
-    "orbital_energy": _orbit("energy"),
+    "orbits": lambda t, y, out, models: y.extras[ANGULAR_RATE_EXTRA] / (2.0 * jnp.pi),  # revolutions [-]
+    "apoapsis_altitude": _element("apoapsis_radius", True),
+    "periapsis_altitude": _element("periapsis_radius", True),
+    "apoapsis_radius": _element("apoapsis_radius"),
+    "periapsis_radius": _element("periapsis_radius"),
+    "semi_major_axis": _element("semi_major_axis"),
+    "eccentricity": _element("eccentricity"),
+    "inclination": _element("inclination"),
+    "argument_of_latitude": _element("argument_of_latitude"),
+    "orbital_energy": _element("energy"),
 }
 """Derived quantities: name -> ``f(t, y, outputs, models)``."""
 
+NEEDS_EXTRA = {"orbits": ANGULAR_RATE_EXTRA}
+"""Derived quantities that exist only when the state integrates the named extra."""
 
-def quantity_names(flat_output_names) -> set:
-    """Every quantity name available, given the flat output names of a mission's vector field."""
-    return set(DERIVED) | set(flat_output_names)
+
+def quantity_names(flat_output_names, extras=()) -> set:
+    """Every quantity name available, given the flat output names of a mission's vector field and the names
+    of the state's integrated extras."""
+    derived = {n for n in DERIVED if n not in NEEDS_EXTRA or NEEDS_EXTRA[n] in extras}
+    return derived | set(flat_output_names) | {f"extras.{k}" for k in extras}
 
 
 def quantity_value(name: str, t, y, out, flat, models):

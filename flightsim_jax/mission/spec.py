@@ -40,7 +40,7 @@ class EventSpec:
     """One event: name, class, criteria (any one fires it) and its t⁰ inputs.
 
     ``inputs`` maps slot name -> :class:`SlotInput`. State jumps: ``jettison`` drops the burning stage
-    (the mass model's ``jettison()``); ``delta_mass`` [kg] removes mass; ``delta_v`` [m/s] is an impulsive
+    (the mass model's ``jettison(m)``; only a model with stages can); ``delta_mass`` [kg] removes mass; ``delta_v`` [m/s] is an impulsive
     velocity change in ``delta_v_frame``: "vnb" (along velocity, orbit normal, binormal) or "eci".
     """
 

@@ -43,11 +43,21 @@ class ForcesMoments(eqx.Module):
 
 
 class AbstractMass(eqx.Module):
-    """Structure: mass properties from the integrated mass."""
+    """Structure: mass properties from the integrated mass, and the stage jettison of an event.
+
+    ``has_stages``: whether :meth:`jettison` can drop anything (input processing refuses ``jettison = true``
+    at an event whose mass model has no stages)."""
+
+    has_stages: eqx.AbstractClassVar[bool]
 
     @abc.abstractmethod
     def __call__(self, m) -> MassProperties:
         """Mass properties when the vehicle mass is ``m`` [kg]."""
+
+    @abc.abstractmethod
+    def jettison(self, m):
+        """Mass [kg] after dropping the burning stage (its dry mass and any propellant left in it) from a
+        vehicle of mass ``m`` [kg]; the t⁰ jump of an event with ``jettison = true`` (DESIGN 4.3)."""
 
 
 class AbstractPropulsion(eqx.Module):

@@ -8,6 +8,8 @@ Drag ``D = qbar S C_D`` opposes the air-relative velocity. Coefficient conventio
 ``p b / (2V)``, ``q c / (2V)``, ``r b / (2V)``.
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -26,6 +28,7 @@ def drag_force(air: AirData, cd, area):
     return -air.dynamic_pressure * area * cd * safe_unit(air.v_air_body)
 
 
+@final
 class NullAerodynamics(AbstractAerodynamics):
     """Unity transfer: no aerodynamic force or moment."""
 
@@ -33,6 +36,7 @@ class NullAerodynamics(AbstractAerodynamics):
         return ForcesMoments(jnp.zeros(3), jnp.zeros(3))
 
 
+@final
 class ConstantDrag(AbstractAerodynamics):
     """Drag with a constant coefficient; no lift, side force or moment."""
 
@@ -48,6 +52,7 @@ class ConstantDrag(AbstractAerodynamics):
         return ForcesMoments(drag_force(air, self.cd, self.area), jnp.zeros(3))
 
 
+@final
 class MachTableDrag(AbstractAerodynamics):
     """Drag coefficient interpolated linearly against Mach number."""
 
@@ -63,6 +68,7 @@ class MachTableDrag(AbstractAerodynamics):
         return ForcesMoments(drag_force(air, self.cd(air.mach), self.area), jnp.zeros(3))
 
 
+@final
 class BodyCoefficients(AbstractAerodynamics):
     """Linear body-axis coefficient model for 6DOF, moments about the CG (moment reference = CG).
 

@@ -5,6 +5,8 @@ the current configuration and the propellant left in the burning stage, ``m - bu
 Stage jettison is a state jump applied by the executive at an event (DESIGN 4.3).
 """
 
+from typing import ClassVar, final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -17,18 +19,30 @@ def _check_inertia(field, inertia):
     check_positive(f"{field} diagonal", jnp.diag(jnp.asarray(inertia)))
 
 
+@final
 class NullMass(AbstractMass):
-    """Unity transfer: unit inertia tensor, no propellant bookkeeping (all mass counts as propellant)."""
+    """Unity transfer: unit inertia tensor, no propellant bookkeeping (all mass counts as propellant), no
+    stages."""
+
+    has_stages: ClassVar[bool] = False
+
+    def jettison(self, m):
+        return m
 
     def __call__(self, m):
         return MassProperties(m, jnp.eye(3), m)
 
 
+@final
 class RigidMass(AbstractMass):
     """Constant inertia tensor; propellant remaining ``m - burnout_mass``."""
 
     inertia: jnp.ndarray  # [kg m^2], body axes, (3, 3)
     burnout_mass: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(0.0))  # [kg]
+    has_stages: ClassVar[bool] = False
+
+    def jettison(self, m):
+        return m
 
     def __check_init__(self):
         _check_inertia("RigidMass.inertia", self.inertia)
@@ -39,6 +53,7 @@ class RigidMass(AbstractMass):
         return MassProperties(m, self.inertia, m - self.burnout_mass)
 
 
+@final
 class VariableMass(AbstractMass):
     """Inertia interpolated linearly in propellant used between the full and the burnt-out vehicle."""
 
@@ -46,6 +61,10 @@ class VariableMass(AbstractMass):
     burnout_mass: jnp.ndarray  # [kg]
     inertia_full: jnp.ndarray  # [kg m^2], (3, 3)
     inertia_burnout: jnp.ndarray  # [kg m^2], (3, 3)
+    has_stages: ClassVar[bool] = False
+
+    def jettison(self, m):
+        return m
 
     def __check_init__(self):
         check_scalars(self, "full_mass", "burnout_mass")
@@ -60,6 +79,7 @@ class VariableMass(AbstractMass):
         return MassProperties(m, inertia, m - self.burnout_mass)
 
 
+@final
 class StagedMass(AbstractMass):
     """A stack of stages burnt bottom-up, plus a payload.
 
@@ -74,6 +94,7 @@ class StagedMass(AbstractMass):
     payload_mass: jnp.ndarray  # [kg]
     stage: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(0))  # burning stage index [-]
     inertia_per_kg: jnp.ndarray = eqx.field(default_factory=lambda: jnp.eye(3))  # [m^2], (3, 3)
+    has_stages: ClassVar[bool] = True
 
     def __check_init__(self):
         check_shape("StagedMass.dry_masses", self.dry_masses, (-1,))
@@ -96,8 +117,8 @@ class StagedMass(AbstractMass):
         """Total mass [kg] with every stage loaded."""
         return self.payload_mass + jnp.sum(self.dry_masses) + jnp.sum(self.propellant_masses)
 
-    def jettison(self):
-        """Mass [kg] after dropping the burning stage at burnout (its dry mass; any propellant left goes too)."""
+    def jettison(self, m):
+        """The stack above the burning stage: its dry mass and any propellant left in it go, whatever ``m``."""
         return self.burnout_mass() - self.dry_masses[self.stage]
 
     def __call__(self, m):

@@ -10,6 +10,8 @@ falling to 0) and the executive root-finds the burnout time exactly. A mission m
 such a criterion (the ``propellant`` quantity), as the bundled deck does.
 """
 
+from typing import final
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -33,6 +35,7 @@ def rocket_thrust(thrust_vac, isp_vac, exit_area, throttle, ambient_pressure, pr
     return PropulsionOut(thrust * direction_body, jnp.zeros(3), mass_flow, thrust)
 
 
+@final
 class NullPropulsion(AbstractPropulsion):
     """Unity transfer: no engine."""
 
@@ -41,6 +44,7 @@ class NullPropulsion(AbstractPropulsion):
         return PropulsionOut(jnp.zeros(3), jnp.zeros(3), z, z)
 
 
+@final
 class RocketEngine(AbstractPropulsion):
     """Constant vacuum thrust and Isp, scaled by the commanded throttle and this engine's ``throttle``."""
 
@@ -65,6 +69,7 @@ class RocketEngine(AbstractPropulsion):
         )
 
 
+@final
 class TabulatedRocketEngine(AbstractPropulsion):
     """Vacuum thrust tabulated against time since ``t_ref`` (the ignition time [s]), constant Isp."""
 

@@ -1,0 +1,134 @@
+"""The executive's loose ends: ``orbits`` as an output quantity, the event root finder's known iteration count,
+constant-step integration, stage jettison only where the mass model has stages, ``Switch`` forwarding, and
+every registry model final."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+import pytest
+
+from flightsim_jax import InputError
+from flightsim_jax.executive.phase import EVENT_ROOT_FINDER
+from flightsim_jax.executive.switch import Switch
+from flightsim_jax.executive.trajectory import run_mission
+from flightsim_jax.mission.build import build_mission
+from flightsim_jax.mission.spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
+from flightsim_jax.registry import MODELS
+from flightsim_jax.vehicle.mass import RigidMass, StagedMass
+
+MU = 3.986004418e14  # [m^3/s^2]
+R0 = 7.0e6  # circular orbit radius [m]
+PERIOD = 2.0 * math.pi * math.sqrt(R0**3 / MU)  # [s]
+
+
+def _circular_orbit_spec(**solver):
+    """A circular two-body orbit (point-mass gravity, non-rotating Earth), ending after 2.6 revolutions."""
+    start = EventSpec("start", inputs={"earth": SlotInput("wgs84", {"omega": 0.0}),
+                                       "gravity": SlotInput("point_mass", {"gm": MU})})
+    end = EventSpec("end", criteria=(CriterionSpec("orbits", 2.6, "rising", 0.01),))
+    return MissionSpec(
+        "circle", initial=dict(latitude_deg=0.0, longitude_deg=0.0, altitude_m=R0 - 6378137.0, mass_kg=100.0,
+                               speed=math.sqrt(MU / R0), flight_path_angle_deg=0.0, heading_deg=90.0),
+        events=(start, end), output=OutputSpec(dt=PERIOD / 4, quantities=("orbits", "time")),
+        solver=SolverSpec(**{"solver": "dopri8", "rtol": 1e-12, "atol": 1e-9, "t_max": 4 * PERIOD, **solver}))
+
+
+@pytest.fixture(scope="module")
+def circle():
+    program = build_mission(_circular_orbit_spec())
+    return program, jax.device_get(run_mission(program))
+
+
+def test_orbits_is_an_output_quantity(circle):
+    """On a circle the radius vector turns uniformly: orbits = t / period at every grid point, and the end event
+    comes at the time Kepler gives. Measured: 3.9e-12 on the grid (the integration error of dopri8 at rtol 1e-12
+    over 2.5 revolutions); the end event (2.6 orbits) at 2.6 periods to 1.7e-12 relative."""
+    program, res = circle
+    assert int(res.status) == 0
+    t = np.asarray(res.history["time"])
+    orbits = np.asarray(res.history["orbits"])
+    flying = np.isfinite(orbits)
+    assert flying.sum() == 11  # grid points 0, T/4, ..., 2.5 T
+    np.testing.assert_allclose(orbits[flying], t[flying] / PERIOD, rtol=0, atol=1.2e-11)
+    assert abs(float(res.event_time[1]) / (2.6 * PERIOD) - 1.0) < 5e-12  # measured 1.7e-12
+
+
+def test_orbits_needs_the_integrated_angle():
+    """Outside a mission (no integrated angular-rate extra), ``orbits`` is not offered."""
+    from flightsim_jax.dynamics import Models, initial_state
+    from flightsim_jax.executive.phase import available_quantities
+
+    y0 = initial_state(Models().earth, latitude_deg=0.0, longitude_deg=0.0, altitude_m=0.0, mass_kg=1.0,
+                       velocity_ned=(0.0, 0.0, 0.0))
+    assert "orbits" not in available_quantities(Models(), y0)
+    assert "semi_major_axis" in available_quantities(Models(), y0)
+
+
+def test_event_bisection_has_a_known_iteration_count():
+    """A criterion that jumps through zero (no |g| < atol anywhere): optimistix's own Bisection, which also waits
+    for |g| < atol, runs to its iteration limit; the event root finder stops on the bracket width after
+    ceil(log2(W / tol)) iterations and brackets the jump to its tolerance."""
+    jump, lower, upper = 1.2345678, 0.0, 2.0
+
+    def g(t, _):
+        return jnp.where(t < jump, 1.0, -1.0)  # falls through zero at the jump (flip=True convention)
+
+    tol = EVENT_ROOT_FINDER.atol + EVENT_ROOT_FINDER.rtol * jump
+    budget = math.ceil(math.log2((upper - lower) / tol)) + 1
+    ours = optx.root_find(g, EVENT_ROOT_FINDER, y0=jnp.asarray(upper), options=dict(lower=lower, upper=upper),
+                          max_steps=budget, throw=False)
+    assert ours.result == optx.RESULTS.successful
+    assert int(ours.stats["num_steps"]) <= budget
+    assert abs(float(ours.value) - jump) <= tol
+    theirs = optx.root_find(g, optx.Bisection(rtol=EVENT_ROOT_FINDER.rtol, atol=EVENT_ROOT_FINDER.atol, flip=True),
+                            y0=jnp.asarray(upper), options=dict(lower=lower, upper=upper), max_steps=budget,
+                            throw=False)
+    assert theirs.result == optx.RESULTS.nonlinear_max_steps_reached
+
+
+def test_fixed_step_takes_the_steps_it_is_given():
+    """``solver.fixed_step``: the phase takes ceil(duration / dt) steps of the given size (the last one cut at the
+    event), and the event time is still root-found exactly: 2.6 periods to 1e-9 relative at dt = 20 s with an
+    8th-order solver (measured 1e-11)."""
+    dt = 20.0
+    program = build_mission(_circular_orbit_spec(fixed_step=dt, max_steps=10_000))
+    res = jax.device_get(run_mission(program))
+    assert int(res.status) == 0
+    t_end = float(res.event_time[1])
+    assert int(res.log.steps[1]) == math.ceil(t_end / dt)
+    assert abs(t_end / (2.6 * PERIOD) - 1.0) < 1e-9
+
+
+def test_fixed_step_must_be_positive():
+    with pytest.raises(InputError, match=r"solver\.fixed_step: must be a step > 0"):
+        build_mission(_circular_orbit_spec(fixed_step=-1.0))
+
+
+def test_jettison_needs_a_mass_model_with_stages():
+    spec = _circular_orbit_spec()
+    events = (spec.events[0], EventSpec("end", criteria=spec.events[1].criteria, jettison=True))
+    import dataclasses
+
+    with pytest.raises(InputError, match=r"events\[1\] \(end\)\.jettison: the mass model in force \('null'\) "
+                                         r"has no stages"):
+        build_mission(dataclasses.replace(spec, events=events))
+
+
+def test_switch_forwards_only_methods_every_candidate_has():
+    staged = StagedMass(jnp.asarray([10.0, 5.0]), jnp.asarray([100.0, 50.0]), jnp.asarray(1.0))
+    rigid = RigidMass(jnp.eye(3))
+    switch = Switch((staged, rigid), jnp.asarray(1, jnp.int32))
+    assert float(switch.jettison(jnp.asarray(7.0))) == 7.0  # the rigid body has nothing to drop
+    assert float(Switch((staged, rigid), jnp.asarray(0, jnp.int32)).jettison(jnp.asarray(0.0))) == 1.0 + 5.0 + 50.0
+    with pytest.raises(AttributeError, match=r"'liftoff_mass' is not a method of \['RigidMass'\]"):
+        switch.liftoff_mass
+
+
+@pytest.mark.parametrize("slot", sorted(MODELS))
+def test_registry_models_are_final(slot):
+    """STYLE: every concrete model is final (``typing.final``); extend by wrapping, not subclassing."""
+    for name, cls in MODELS[slot].items():
+        assert getattr(cls, "__final__", False), f"{slot}.{name}: {cls.__name__} is not marked @final"
