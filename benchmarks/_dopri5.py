@@ -65,7 +65,7 @@ def no_event(t, y, par, ref):
     return 1.0
 
 
-@numba.njit(cache=False)
+@numba.njit(cache=False, nogil=True)
 def solve(rhs, event, t0, t1, y0, par, ref, ts, rtol, atol, max_steps):
     """Integrate ``dy/dt = rhs(t, y, par)`` from ``t0`` to ``t1`` [s] or until ``event`` crosses zero.
 

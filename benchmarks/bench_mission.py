@@ -1,52 +1,40 @@
-"""Benchmark: the bundled four-stage mission (E1-E10) under diffrax, batched with ``jax.vmap``, and in SciPy.
+"""Benchmark: the bundled four-stage mission (E1-E10) under diffrax + ``jax.vmap``, against an independent NumPy /
+numba re-implementation flown by ``scipy.integrate.solve_ivp`` and by a numba Dormand-Prince 5(4).
 
 Usage (from the repository root)::
 
-    python benchmarks/bench_mission.py [--batch 1000] [--scipy-runs 10] [--repeats 5] [--batch-repeats 1]
+    python benchmarks/bench_mission.py [--batch 1000] [--baseline-runs 10] [--dp5-runs 200] [--repeats 5]
+                                       [--batch-repeats 1]
 
-Sections of the printed report:
+Sections of the printed report (``benchmarks/README.md`` says exactly what each figure measures):
 
-1. The bundled deck (``flightsim_jax/missions/four_stage.toml``, as shipped: Tsit5, rtol 1e-9, atol 1e-6,
-   outputs on a 20 s grid): input processing (``load_deck`` + ``build_mission``, first call in the process
-   and again warm), compile time of ``run_mission`` (``jax.jit(lambda p: run_mission(p)).lower(program)``,
-   then ``.compile()``) against the issue's 10 s target, and the steady-state run time of one mission
-   (median of ``--repeats`` calls, with ``block_until_ready``).
-2. A batch of ``--batch`` dispersed missions: vacuum thrust of the stages set at E4 and later, and Isp of all
-   stages, each scaled by a factor drawn uniformly in [0.98, 1.02] (fixed seed), exactly as
-   ``tests/test_mission.py::_dispersed`` does; the dispersed ``Program`` is built inside the jitted function,
-   ``jax.jit(jax.vmap(lambda kt, ki: run_mission(dispersed(program, kt, ki))))``. The output grid is switched
-   off (``output.dt = 0``) so that the batch saves no time history. The first call after compiling is timed
-   and reported on its own; the rate comes from the median of ``--batch-repeats`` further calls. Per-phase
-   solver step counts show what the batch pays: under ``vmap`` every phase runs until its slowest sample
-   is done.
-3. The same mission in ``scipy.integrate.solve_ivp``. The right-hand side is the library's own vector field,
-   ``evaluate(t, y, models)[0]``, ``jax.jit``-compiled for one state, with state and models passed as flat
-   float vectors (``jax.flatten_util.ravel_pytree``) and the result returned as a NumPy vector. The ordered
-   primaries E2..E10 are terminal SciPy events, one per criterion (an event fires on the first of its
-   criteria to cross), evaluated with the library's ``quantity_value`` on the current models, also jitted
-   (``since`` criteria measured from the reference event's t+ value, as the executive does). The roving
-   primary R1 and the ordered secondary S1 are left out: they set no inputs, so they only split phases
-   and the dynamics is the same; the built-in impact criterion is left out too (no sample hits it). At
-   each event the executive's t0 update is applied in Python on NumPy arrays: acting attitude into the
-   state, jettison through the mass model's ``jettison()``, delta_mass / delta_v (zero in this deck), then
-   ``params = where(mask[k], table[k], params)`` with the ``from_event`` codes (1 event time, 2 acting
-   attitude, 3 ``velocity_frame(r, v)``). Accuracy is matched on the nominal mission against a tight SciPy
-   reference (DOP853, rtol 1e-12, atol 1e-9, same RHS and events): for RK45 and for DOP853, starting at
-   the deck's tolerances (rtol 1e-9, atol 1e-6) and loosening both by half decades while the final-position
-   error stays within the JAX run's; the cheapest such setting (best of two timed runs) is used, or the
-   most accurate one if none is within. The first ``--scipy-runs`` dispersed samples of the batch are then
-   run one after another; the rate is 1 / (median time per trajectory). Event times and the final
-   semi-major axis are compared with the JAX runs. The output grid is off here too.
-4. Trajectories per second for diffrax + vmap and for SciPy, their ratio (the issue's target: >= 20x).
+1. The bundled deck as shipped: input processing, compile time of ``run_mission`` against the 10 s target,
+   steady-state run time of one mission.
+2. ``--batch`` dispersed missions (thrust from E4 on and Isp of all stages, +-2 % uniform, seed 2026, via
+   ``flightsim_jax.analysis.disperse_rocket``) under ``jax.jit(jax.vmap(...))``, output grid off: rate, per-phase
+   step counts, and where the time goes: the vector field's cost per evaluation inside a compiled loop (one
+   state, and per member of a vmapped batch of states) times the RHS evaluations the batch pays (steps x 6
+   Tsit5 stages, the batch paying each phase's slowest member) against the batch's cost per trajectory.
+3. Baselines on ``benchmarks/_fourstage.py``: the deck's models re-implemented in plain Python (numba-compatible),
+   its event sequence as a plain list of phases, t0 logic of its own. Checked against the library on the
+   nominal mission with tight tolerances on both sides (model agreement: event times, final position, final
+   semi-major axis). Then, each calibrated on the nominal mission to the loosest half-decade tolerance whose
+   final-position error (vs the baseline's own tight reference) is within the JAX run's (vs the tight JAX
+   reference):
+   a. ``solve_ivp`` (RK45 / DOP853) with the RHS and event functions compiled by ``numba.njit``, per mission;
+   b. the numba Dormand-Prince 5(4) of ``_dopri5.py`` (events root-found on its dense output), per mission,
+      missions spread over ``numba.get_num_threads()`` Python threads (the integrator releases the GIL);
+   c. ``solve_ivp`` with the same RHS interpreted (pure Python / NumPy), nominal mission only.
+   Event times and final orbits are compared with the JAX batch sample by sample.
+4. Summary: rates, ratios, accuracies, and a one-line JSON summary (``BENCH_SUMMARY {...}``).
 
-Everything runs on the default JAX device (the CPU here); about 3-4 minutes on 2 cores (defaults). Timings are
-wall-clock: run on an otherwise idle machine (the load average is printed at start and at the end).
+Timings are wall-clock: run on an otherwise idle machine (the load average is printed at start and at the end).
 """
 
 import argparse
+import concurrent.futures
 import dataclasses
-import os
-import platform
+import math
 import statistics
 import sys
 import time
@@ -54,45 +42,48 @@ from importlib import resources
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared helpers beside this script
 
-import diffrax  # noqa: E402
-import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numba  # noqa: E402
 import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-from jax.flatten_util import ravel_pytree  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
 
 import flightsim_jax  # noqa: E402,F401  (turns on float64)
-from flightsim_jax._math.orbits import orbital_elements  # noqa: E402
 from flightsim_jax.analysis import disperse_rocket  # noqa: E402
-from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs  # noqa: E402
-from flightsim_jax.executive.trajectory import EVENT_TOLERANCE, STATUS, run_mission, velocity_frame  # noqa: E402
-from flightsim_jax.mission.build import ANGULAR_RATE_EXTRA, build_mission  # noqa: E402
+from flightsim_jax.dynamics import evaluate  # noqa: E402
+from flightsim_jax.executive.trajectory import STATUS, run_mission  # noqa: E402
+from flightsim_jax.mission.build import build_mission  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
-from flightsim_jax.mission.quantities import quantity_value  # noqa: E402
+
+import _fourstage  # noqa: E402
+from _common import compile_timed, finish, report_environment, row, row_compile, steady_state  # noqa: E402
 
 DECK = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 COMPILE_TARGET_S = 10.0  # the issue's target for compiling run_mission [s]
-RATIO_TARGET = 20.0  # the issue's target for vmap / scipy trajectories per second
 DISPERSION = 0.02  # +-2 % uniform on thrust (stages from E4 on) and Isp (all stages)
 SEED = 2026
-REFERENCE_RTOL, REFERENCE_ATOL = 1e-12, 1e-9  # tight SciPy reference (DOP853)
-SCIPY_LOOSEN = (1.0, 10**0.5, 10.0, 10**1.5, 100.0)  # calibration sweep: deck tolerances times these
+TIGHT_RTOL, TIGHT_ATOL = 1e-12, 1e-9  # tight references (JAX Dopri8 and the baseline's DP5 / DOP853)
+SWEEP = 10.0 ** np.arange(-6.0, -12.5, -0.5)  # calibration: rtol, loose to tight; atol = rtol * deck atol / rtol
+TSIT5_STAGES = 6  # new vector-field evaluations per Tsit5 step (7 stages, first same as last)
+MU = _fourstage.MU
 
 
-# --- JAX -------------------------------------------------------------------------------------------
+def semi_major_axis(r, v):
+    """[m] of ECI ``r`` [m], ``v`` [m/s] about the deck's WGS-84 GM."""
+    r, v = np.asarray(r), np.asarray(v)
+    return -MU / (2.0 * (0.5 * np.dot(v, v) - MU / np.linalg.norm(r)))
 
 
-def no_grid(spec):
-    """The deck with the output grid switched off (no time history saved)."""
-    return dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+def with_solver(spec, **kw):
+    """The deck with the output grid off and the given ``[solver]`` fields replaced."""
+    return dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0),
+                               solver=dataclasses.replace(spec.solver, **kw))
 
 
 def dispersed(program, thrust_factor, isp_factor):
     """``program`` with the vacuum thrust set at E4 and later scaled by ``thrust_factor`` and the Isp of every
-    stage by ``isp_factor`` (as ``tests/test_mission.py::_dispersed``)."""
+    stage by ``isp_factor`` (as ``tests/test_mission.py``)."""
     return disperse_rocket(program, thrust_factor, isp_factor, thrust_from_event="E4")
 
 
@@ -102,265 +93,30 @@ def dispersions(n):
     return 1.0 + DISPERSION * rng.uniform(-1, 1, n), 1.0 + DISPERSION * rng.uniform(-1, 1, n)
 
 
-def compile_timed(fn, *args):
-    """``(compiled, trace-and-lower seconds, XLA compile seconds)`` of ``jax.jit(fn)`` at ``args``."""
-    start = time.perf_counter()
-    lowered = jax.jit(fn).lower(*args)
-    traced = time.perf_counter()
-    compiled = lowered.compile()
-    return compiled, traced - start, time.perf_counter() - traced
+def vector_field_cost_us(program, kt, ki, loops=200):
+    """``(one evaluation for one state, per member of a vmapped batch of len(kt) states)`` of the library's vector
+    field inside a compiled ``fori_loop`` [us] (models of the first event, the batch's dispersed models; the
+    fastest of three timed calls)."""
+    def loop(models, y):
+        def body(i, yy):
+            dy, _ = evaluate(1.0 + 1e-3 * i, yy, models)
+            return jax.tree.map(lambda a, d: a + 1e-20 * d, yy, dy)
+        return jax.lax.fori_loop(0, loops, body, y)
 
-
-def steady_state(compiled, args, repeats):
-    """``(last result, median seconds)`` over ``repeats`` calls after one warm-up call."""
-    jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - start)
-    return jax.device_get(result), statistics.median(times)
-
-
-def semi_major_axis(r, v, mu):
-    return float(orbital_elements(jnp.asarray(r), jnp.asarray(v), mu)["semi_major_axis"])
-
-
-# --- SciPy baseline on the library's vector field --------------------------------------------------
-
-
-class ScipyMission:
-    """The ordered primaries of a :class:`Program` integrated by ``solve_ivp`` (see the module docstring)."""
-
-    def __init__(self, program, jitted=None):
-        """``jitted``: the ``(rhs, criteria, attitude)`` functions of a mission of the same structure, to reuse."""
-        lay = program.layout
-        self.program = program
-        self.x0, self.unravel_state = ravel_pytree(program.y0)
-        self.x0 = np.asarray(self.x0)
-        _, self.unravel_models = ravel_pytree(program.models)
-        self.mu = float(program.models.gravity.mu())
-        self.t0, self.t_max = float(program.t0), float(program.t_max)
-        self.ops = [k for k, c in enumerate(lay.event_classes) if c == "ordered_primary"]
-        self.skipped = [lay.event_names[k] for k, c in enumerate(lay.event_classes) if c != "ordered_primary"]
-        self.crit_event = np.asarray(lay.criterion_event)
-        self.crit_since = np.asarray(lay.criterion_since)
-        self.rising = np.asarray([d == "rising" for d in lay.criterion_direction])
-        quantities = lay.criterion_quantity
-        unravel_state, unravel_models = self.unravel_state, self.unravel_models
-
-        def rhs_raw(t, x, p):
-            dy, _ = evaluate(t, unravel_state(x), unravel_models(p))
-            return ravel_pytree(dy)[0]
-
-        rhs = jax.jit(rhs_raw)
-
-        @jax.jit
-        def criteria(t, x, p):
-            """Raw value of every criterion's quantity (as the executive's ``_criterion_values``)."""
-            y, models = unravel_state(x), unravel_models(p)
-            _, out = evaluate(t, y, models)
-            flat = flatten_outputs(out)
-            cache = {}
-            for name in quantities:
-                if name not in cache:
-                    cache[name] = (y.extras[ANGULAR_RATE_EXTRA] / (2 * jnp.pi) if name == "orbits" else
-                                   jnp.asarray(quantity_value(name, t, y, out, flat, models), dtype=float))
-            return jnp.stack([cache[name] for name in quantities])
-
-        @jax.jit
-        def acting_attitude(t, x, p):
-            return evaluate(t, unravel_state(x), unravel_models(p))[1].q_eci_body
-
-        @jax.jit
-        def rhs_loop(x, p):
-            """1000 RHS evaluations inside one XLA loop (state and models carried, so nothing is hoisted)."""
-            def body(i, carry):
-                acc, pp = carry
-                d = rhs_raw(1.0 + 1e-3 * i, x + acc, pp)
-                return acc + 1e-20 * d, pp + 1e-300 * d[0]
-            return jax.lax.fori_loop(0, 1000, body, (jnp.zeros_like(x), p))
-
-        self._rhs_loop = rhs_loop
-        self._rhs, self._criteria, self._attitude = jitted or (rhs, criteria, acting_attitude)
-        self.jitted = (self._rhs, self._criteria, self._attitude)
-        # per-event inputs and jumps, as NumPy
-        self.table, self.mask, self.from_event = jax.device_get((program.table, program.mask, program.from_event))
-        self.jettison = np.asarray(program.jettison)
-        self.delta_mass = np.asarray(program.delta_mass)
-        self.delta_v = np.asarray(program.delta_v)
-        self.delta_v_eci = np.asarray(program.delta_v_eci)
-        self.target = np.asarray(program.criterion_target)
-        self.scale = np.asarray(program.criterion_scale)
-        self.models0 = jax.device_get(program.models)
-
-    def compile(self):
-        """Compile the three jitted functions once; returns seconds."""
-        p = np.asarray(ravel_pytree(self.models0)[0])
-        start = time.perf_counter()
-        jax.block_until_ready((self._rhs(self.t0, self.x0, p), self._criteria(self.t0, self.x0, p),
-                               self._attitude(self.t0, self.x0, p)))
-        return time.perf_counter() - start
-
-    def rhs_call_us(self, calls=2000):
-        """``(one RHS call from Python, jit dispatch + conversion to NumPy; one RHS evaluation inside a compiled
-        loop)`` mean wall times [us]."""
-        p = np.asarray(ravel_pytree(self.models0)[0])
-        start = time.perf_counter()
-        for _ in range(calls):
-            np.asarray(self._rhs(1.0, self.x0, p))
-        call_us = 1e6 * (time.perf_counter() - start) / calls
-        jax.block_until_ready(self._rhs_loop(self.x0, p))
-        start = time.perf_counter()
-        jax.block_until_ready(self._rhs_loop(self.x0, p))
-        return call_us, 1e3 * (time.perf_counter() - start)
-
-    def g(self, values, ref):
-        """Normalised criteria (positive before, crossing zero at the event), shape (C,)."""
-        v = values - ref
-        return np.where(self.rising, self.target - v, v - self.target) / self.scale
-
-    def _apply_event(self, k, t, x, models, p):
-        """t0 of event ``k`` (as ``executive.trajectory._apply_event``), in NumPy."""
-        y = jax.device_get(self.unravel_state(jnp.asarray(x)))
-        q_att = np.asarray(self._attitude(t, x, p))
-        dropped = float(models.mass.jettison()) if hasattr(models.mass, "jettison") else float(y.m)
-        m = (dropped if self.jettison[k] else float(y.m)) - self.delta_mass[k]
-        v = np.asarray(y.v)
-        if self.delta_v_eci[k]:
-            v = v + self.delta_v[k]
-        elif np.any(self.delta_v[k]):
-            vhat = v / np.linalg.norm(v)
-            h = np.cross(y.r, v)
-            nhat = h / np.linalg.norm(h)
-            v = v + np.stack([vhat, nhat, np.cross(vhat, nhat)], axis=1) @ self.delta_v[k]
-        y = dataclasses.replace(y, q=q_att, m=np.asarray(m), v=v)
-        q_vel = np.asarray(velocity_frame(jnp.asarray(y.r), jnp.asarray(v)))
-
-        def update(par, tab, msk, code):
-            value = tab[k]
-            if value.shape == (4,):
-                value = np.where(code[k] == 2, q_att, np.where(code[k] == 3, q_vel, value))
-            elif value.shape == ():
-                value = np.where(code[k] == 1, t, value)
-            return np.where(msk[k], value, par).astype(np.asarray(par).dtype)
-
-        new = jax.tree.map(update, models, self.table, self.mask, self.from_event)
-        return np.asarray(ravel_pytree(y)[0]), new
-
-    def run(self, method, rtol, atol):
-        """One mission; returns ``dict(event_time={index: t}, r, v, a, nfev, nsteps)``."""
-        x, t, models = self.x0, self.t0, self.models0
-        p = np.asarray(ravel_pytree(models)[0])
-        ref = np.zeros(self.target.shape)
-        first = self.ops[0]
-        hit = self.crit_since == first
-        ref[hit] = np.asarray(self._criteria(t, x, p))[hit]
-        times = {first: t}
-        nfev = nsteps = 0
-        for k in self.ops[1:]:
-            cache = {}
-
-            def values(tt, xx, p=p, cache=cache):
-                key = (tt, xx.tobytes())
-                if key not in cache:
-                    cache.clear()
-                    cache[key] = np.asarray(self._criteria(tt, xx, p))
-                return cache[key]
-
-            own = np.flatnonzero(self.crit_event == k)
-            g0 = self.g(values(t, x), ref)[own]
-            if np.any(g0 <= EVENT_TOLERANCE):  # already at zero: a zero-length phase
-                t_e, x_e = t, x
-            else:
-                events = []
-                for c in own:
-                    def event(tt, xx, c=c, ref=ref):
-                        return self.g(values(tt, xx), ref)[c]
-
-                    event.terminal, event.direction = True, -1
-                    events.append(event)
-                rhs = self._rhs
-
-                def f(tt, xx, p=p):
-                    return np.asarray(rhs(tt, xx, p))
-
-                sol = solve_ivp(f, (t, self.t_max), x, method=method, rtol=rtol, atol=atol, events=events)
-                nfev += sol.nfev
-                nsteps += sol.t.size - 1
-                if sol.status != 1:
-                    raise RuntimeError(f"solve_ivp {method}: no event {self.program.layout.event_names[k]} "
-                                       f"({sol.message})")
-                j = min((j for j, te in enumerate(sol.t_events) if te.size), key=lambda j: sol.t_events[j][0])
-                t_e, x_e = float(sol.t_events[j][0]), sol.y_events[j][0]
-            x, models = self._apply_event(k, t_e, x_e, models, p)
-            t = t_e
-            p = np.asarray(ravel_pytree(models)[0])
-            hit = self.crit_since == k
-            if hit.any():
-                ref[hit] = np.asarray(self._criteria(t, x, p))[hit]
-            times[k] = t
-        y = self.unravel_state(jnp.asarray(x))
-        r, v = np.asarray(y.r), np.asarray(y.v)
-        return dict(event_time=times, r=r, v=v, a=semi_major_axis(r, v, self.mu), nfev=nfev, nsteps=nsteps)
-
-
-# --- report ---------------------------------------------------------------------------------------
-
-
-def row(label, value):
-    """Print one table row."""
-    print(f"  {label:<72}{value}", flush=True)
-
-
-def row_compile(trace_s, compile_s, target=None):
-    """Print the compile-time row: tracing and lowering, XLA compilation, their sum [s]."""
-    total = trace_s + compile_s
-    extra = "" if target is None else f"   (target < {target:g} s: {'met' if total < target else 'NOT met'})"
-    row("compile: trace + lower, XLA compile = total [s]", f"{trace_s:.2f} + {compile_s:.2f} = {total:.2f}{extra}")
-
-
-def source_digest():
-    """Short SHA-256 of the library's sources and bundled decks as they are on disk (shows whether the
-    library changed while the benchmark ran), with the git commit if the checkout has one."""
-    import hashlib
-    import subprocess
-
-    root = Path(flightsim_jax.__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(list(root.rglob("*.py")) + list(root.rglob("*.toml"))):
-        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "."], capture_output=True,
-                               text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        head, dirty = "", ""
-    commit = f"git {head}{' + uncommitted changes' if dirty else ''}; " if head else ""
-    return f"{commit}sources sha256 {digest.hexdigest()[:12]}"
-
-
-def load():
-    return " / ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
-def report_environment():
-    """Library versions, device, cores and load."""
-    device = jax.devices()[0]
-    print("Environment")
-    row("jax / diffrax / equinox / scipy",
-        f"{jax.__version__} / {diffrax.__version__} / {eqx.__version__} / {scipy.__version__}")
-    row("JAX device", f"{device.platform} ({device.device_kind}), {jax.device_count()} device(s)")
-    row("CPU cores (os.cpu_count)", f"{os.cpu_count()}  [{platform.machine()}]")
-    digest = source_digest()
-    row("library", digest)
-    row("load average at start (1 / 5 / 15 min)", load())
-    return digest
-
-
-def event_summary(names, ops, times):
-    return ", ".join(f"{names[k]} {times[k]:.1f}" for k in ops)
+    single = jax.jit(loop)
+    batched = jax.jit(jax.vmap(loop))
+    models_b = jax.vmap(lambda a, b: dispersed(program, a, b).models)(jnp.asarray(kt), jnp.asarray(ki))
+    y_b = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(kt),) + jnp.shape(a)), program.y0)
+    out = []
+    for fn, args, n in ((single, (program.models, program.y0), 1), (batched, (models_b, y_b), len(kt))):
+        jax.block_until_ready(fn(*args))
+        best = math.inf
+        for _ in range(3):  # the least disturbed of three
+            start = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            best = min(best, time.perf_counter() - start)
+        out.append(1e6 * best / loops / n)
+    return tuple(out)
 
 
 def bench_single(repeats):
@@ -385,7 +141,7 @@ def bench_single(repeats):
     row("events fired", " ".join(fired))
     row("final time [s]; final semi-major axis [km]",
         f"{float(result.t_final):.1f}; "
-        f"{semi_major_axis(result.y_final.r, result.y_final.v, float(program.models.gravity.mu())) / 1e3:.3f}")
+        f"{semi_major_axis(result.y_final.r, result.y_final.v) / 1e3:.3f}")
     row("trajectories per second (one at a time)", f"{1.0 / run_s:,.1f}")
     return program, result, run_s, trace_s + compile_s
 
@@ -431,141 +187,197 @@ def bench_batch(program, kt, ki, repeats):
     if slow.any() and not slow.all():
         row("steps the batch would pay without those samples", f"{steps[~slow].max(axis=0).sum()}")
     row("trajectories per second", f"{rate:,.1f}")
-    return result, rate
+    return result, rate, run_s, int(steps.max(axis=0).sum()), trace_s + compile_s
 
 
-def bench_scipy(program, nominal, kt, ki, batch, n):
-    """Section 3; returns ``(method, rtol, atol, trajectories per second)``."""
-    lay = program.layout
-    names = lay.event_names
-    base = ScipyMission(program)
-    compile_s = base.compile()
-    call_us, loop_us = base.rhs_call_us()
-    mu = base.mu
+def event_dt(times, jax_times, names):
+    """max |t_twin - t_JAX| [s] over the events both fired (E1..E10, and R1 / S1 where recorded)."""
+    out = 0.0
+    for k, name in enumerate(names):
+        tj = float(jax_times[k])
+        if name in times and np.isfinite(tj):
+            out = max(out, abs(times[name] - tj))
+    return out
+
+
+def calibrate(fly, target, reference):
+    """Loosest rtol of :data:`SWEEP` (atol = 1e3 rtol, the deck's ratio) whose nominal final-position error vs
+    ``reference`` (8,) is within ``target`` [m]; ``fly(rtol, atol) -> run``. Returns ``(rtol, atol, error, run,
+    tried)`` with ``tried`` = [(rtol, error or None when the run failed)]."""
+    tried, last = [], None
+    for rtol in SWEEP:
+        atol = 1e3 * rtol
+        try:
+            run = fly(float(rtol), float(atol))
+        except RuntimeError:
+            tried.append((float(rtol), None))
+            continue
+        error = float(np.linalg.norm(run["x"][:3] - reference[:3]))
+        tried.append((float(rtol), error))
+        last = (float(rtol), float(atol), error, run, tried)
+        if error <= target:
+            return last
+    return last
+
+
+def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
+    """Section 3; returns a dict of figures."""
+    names = list(program.layout.event_names)
     jax_times = np.asarray(nominal.event_time)
-    r_jax, v_jax = np.asarray(nominal.y_final.r), np.asarray(nominal.y_final.v)
-    a_jax = semi_major_axis(r_jax, v_jax, mu)
+    fig = {}
+    # the tight JAX reference of the nominal mission
+    tight_program = build_mission(with_solver(spec, solver="dopri8", rtol=TIGHT_RTOL, atol=TIGHT_ATOL))
+    tight = jax.device_get(jax.jit(lambda p: run_mission(p))(tight_program))
+    r_tight = np.asarray(tight.y_final.r)
+    jax_error = float(np.linalg.norm(np.asarray(nominal.y_final.r) - r_tight))
 
-    def dt_max(run, times):
-        return max(abs(run["event_time"][k] - float(times[k])) for k in base.ops)
-
+    print("\n3. Baselines: benchmarks/_fourstage.py (the deck's models in plain Python, numba-compiled or interpreted;"
+          "\n   the event sequence as a plain list of phases; R1 and S1 recorded by solve_ivp, not by DP5)")
     start = time.perf_counter()
-    reference = base.run("DOP853", REFERENCE_RTOL, REFERENCE_ATOL)  # also warms up the eager NumPy/JAX ops
-    ref_s = time.perf_counter() - start
-    ref_times = np.full(len(names), np.nan)
-    for k, tk in reference["event_time"].items():
-        ref_times[k] = tk
+    twin = _fourstage.Mission(DECK)
+    twin.run_dp5(1e-6, 1e-3)
+    compile_dp5 = time.perf_counter() - start
+    start = time.perf_counter()
+    twin.run_scipy("RK45", 1e-6, 1e-3)
+    compile_scipy = time.perf_counter() - start
+    row("numba compile, first DP5 mission / first solve_ivp mission (excluded) [s]",
+        f"{compile_dp5:.1f} / {compile_scipy:.1f}")
+    ref = twin.run_dp5(TIGHT_RTOL, TIGHT_ATOL)
+    ref_scipy = twin.run_scipy("DOP853", TIGHT_RTOL, TIGHT_ATOL)
+    x_ref = ref["x"]
+    agree_r = float(np.linalg.norm(x_ref[:3] - r_tight))
+    agree_dt = event_dt(ref["event_time"], np.asarray(tight.event_time), names)
+    agree_a = abs(semi_major_axis(x_ref[:3], x_ref[3:6]) - semi_major_axis(tight.y_final.r, tight.y_final.v))
+    row(f"model agreement, nominal, both tight (JAX Dopri8 vs numba DP5, rtol {TIGHT_RTOL:g} atol {TIGHT_ATOL:g}):", "")
+    row("  max |dt_event| [s]; |dr_final| [m]; |da_final| [m]", f"{agree_dt:.2e}; {agree_r:.3e}; {agree_a:.3e}")
+    row("  baseline DP5 vs DOP853 tight, |dr_final| [m] (integrator check)",
+        f"{np.linalg.norm(x_ref[:3] - ref_scipy['x'][:3]):.3e}")
+    row(f"target: JAX {program.layout.solver} rtol {program.layout.rtol:g} vs tight JAX, |dr_final| [m]",
+        f"{jax_error:.3e}")
+    fig.update(model_agreement=dict(max_dt_event_s=agree_dt, dr_final_m=agree_r, da_final_m=agree_a),
+               jax_final_position_error_m=jax_error, numba_compile_s=compile_dp5 + compile_scipy)
 
-    def error(run):
-        return float(np.linalg.norm(run["r"] - reference["r"]))
-
-    jax_error = error(dict(r=r_jax))
-    # calibration on the nominal mission: per method, from the deck's tolerances loosening by half decades
-    # (atol / rtol kept at the deck's ratio) while the final-position error stays within the JAX run's;
-    # time = best of two runs
-    sweep = []  # (method, rtol, atol, seconds, run, within)
+    # a. solve_ivp with numba RHS
+    best = None
     for method in ("RK45", "DOP853"):
-        for loosen in SCIPY_LOOSEN:
-            rtol, atol = lay.rtol * loosen, lay.atol * loosen
-            secs = []
-            for _ in range(2):
-                start = time.perf_counter()
-                run = base.run(method, rtol, atol)
-                secs.append(time.perf_counter() - start)
-            within = error(run) <= jax_error
-            sweep.append((method, rtol, atol, min(secs), run, within))
-            if not within:
-                break
-    ok = [c for c in sweep if c[5]]
-    method, rtol, atol, _, run_nominal, _ = (min(ok, key=lambda c: c[3]) if ok else
-                                              min(sweep, key=lambda c: error(c[4])))
-
-    print(f"\n3. scipy solve_ivp loop on the library's vector field (jitted RHS for one state; ordered primaries "
-          f"E1..E10\n   as terminal events; {', '.join(base.skipped)} and the impact check left out; output grid off)")
-    row("jit compile of RHS + criteria + attitude functions [s]", f"{compile_s:.2f}")
-    row("one RHS call from Python (jit dispatch + to NumPy) [us]", f"{call_us:.1f}")
-    row("  for comparison: one RHS evaluation inside a compiled XLA loop [us]", f"{loop_us:.1f}")
-    row(f"tight reference DOP853 rtol {REFERENCE_RTOL:g} atol {REFERENCE_ATOL:g}, first run: [s] / nfev",
-        f"{ref_s:.2f} / {reference['nfev']}")
-    row("nominal: final-position error vs the tight reference [m] (max |dt_event|)", "")
-    print("  (scipy calibration sweep: per method, the deck's tolerances loosened by half decades while within the "
-          "JAX\n  error; time = best of 2 runs)")
-    row(f"  JAX {lay.solver} rtol {lay.rtol:g} atol {lay.atol:g}",
-        f"{jax_error:.3e}   ({dt_max(reference, jax_times):.2e} s)")
-    for m, rt, at, secs, run, _ in sweep:
-        row(f"  scipy {m:<6} rtol {rt:.2g} atol {at:.2g}: {secs:.2f} s, nfev {run['nfev']}, {run['nsteps']} steps",
-            f"{error(run):.3e}   ({dt_max(run, ref_times):.2e} s)")
-    row("timed: the cheapest within the JAX error (else the most accurate)",
-        f"{method} rtol {rtol:.2g} atol {atol:.2g}")
-    row("nominal: scipy vs JAX run, max |dt_event| E1..E10 [s]", f"{dt_max(run_nominal, jax_times):.3e}")
-    row("nominal: scipy vs JAX run, final semi-major axis |da| [m]", f"{abs(run_nominal['a'] - a_jax):.3e}")
-    row("nominal: scipy event times [s]", event_summary(names, base.ops, run_nominal["event_time"]))
-
-    times, nfev, worst_dt, worst_da = [], [], 0.0, 0.0
-    for i in range(n):
-        mission = ScipyMission(dispersed(program, jnp.asarray(kt[i]), jnp.asarray(ki[i])), base.jitted)
+        cal = calibrate(lambda rt, at, method=method: twin.run_scipy(method, rt, at), jax_error, x_ref)
+        rtol, atol, err, run, tried = cal
         start = time.perf_counter()
-        run = mission.run(method, rtol, atol)
+        twin.run_scipy(method, rtol, atol)
+        secs = time.perf_counter() - start
+        row(f"a. solve_ivp {method} + numba RHS: chosen rtol {rtol:.2g} atol {atol:.2g}: |dr| [m]; nfev; s",
+            f"{err:.3e}; {run['nfev']}; {secs:.2f}")
+        if best is None or (err <= jax_error) > (best[2] <= jax_error) or (
+                (err <= jax_error) == (best[2] <= jax_error) and secs < best[4]):
+            best = (method, rtol, err, atol, secs, run)
+    method, rtol, err, atol, _, run = best
+    row("   nominal at the timed setting: max |dt_event| vs JAX run [s]",
+        f"{event_dt(run['event_time'], jax_times, names):.2e}")
+    times, worst_dt, worst_da = [], 0.0, 0.0
+    for i in range(n_loop):
+        m = _fourstage.Mission(DECK, kt[i], ki[i])
+        start = time.perf_counter()
+        r = m.run_scipy(method, rtol, atol)
         times.append(time.perf_counter() - start)
-        nfev.append(run["nfev"])
-        worst_dt = max(worst_dt, dt_max(run, np.asarray(batch.event_time[i])))
-        a_b = semi_major_axis(batch.y_final.r[i], batch.y_final.v[i], mu)
-        worst_da = max(worst_da, abs(run["a"] - a_b))
-    rate = 1.0 / statistics.median(times)
-    row(f"{n} dispersed samples vs the vmap batch: max |dt_event| E1..E10 [s]", f"{worst_dt:.3e}")
-    row(f"{n} dispersed samples vs the vmap batch: max |da_final| [m]", f"{worst_da:.3e}")
-    row(f"run time per trajectory over {n} dispersed: median / min / max [s]",
-        f"{statistics.median(times):.3f} / {min(times):.3f} / {max(times):.3f}")
-    row("  function evaluations: median / max", f"{int(statistics.median(nfev))} / {max(nfev)}")
-    slow = int(np.argmax(times))
-    jax_steps = np.asarray(batch.log.steps[slow])
-    row(f"  slowest: sample {slow} (thrust x{kt[slow]:.4f}, Isp x{ki[slow]:.4f})",
-        f"{times[slow]:.2f} s, nfev {nfev[slow]}")
-    row("    its JAX batch steps: costliest phase / all phases", f"{jax_steps.max()} / {jax_steps.sum()}")
-    row("trajectories per second (1 / median)", f"{rate:,.2f}")
-    row("trajectories per second (n / total, slow samples included)", f"{n / sum(times):,.2f}")
-    return method, rtol, atol, rate, n / sum(times)
+        worst_dt = max(worst_dt, event_dt(r["event_time"], np.asarray(batch.event_time[i]), names))
+        worst_da = max(worst_da, abs(semi_major_axis(r["x"][:3], r["x"][3:6])
+                                     - semi_major_axis(batch.y_final.r[i], batch.y_final.v[i])))
+    loop_rate, loop_total_rate = 1.0 / statistics.median(times), n_loop / sum(times)
+    row(f"   timed {method} rtol {rtol:.2g}, {n_loop} dispersed: median / max [s]",
+        f"{statistics.median(times):.3f} / {max(times):.3f}")
+    row("   vs the JAX batch: max |dt_event| [s]; max |da_final| [m]", f"{worst_dt:.2e}; {worst_da:.3e}")
+    row("   trajectories per second: 1 / median; n / total", f"{loop_rate:,.2f}; {loop_total_rate:,.2f}")
+    fig["scipy_numba"] = dict(method=method, rtol=rtol, atol=atol, nominal_error_m=err, rate_median=loop_rate,
+                              rate_total=loop_total_rate, max_dt_event_s=worst_dt, max_da_m=worst_da, runs=n_loop)
+
+    # b. numba DP5
+    rtol_b, atol_b, err_b, run_b, _ = calibrate(lambda rt, at: twin.run_dp5(rt, at), jax_error, x_ref)
+    row(f"b. numba DP5: chosen rtol {rtol_b:.2g} atol {atol_b:.2g}: |dr| [m]; steps; nfev",
+        f"{err_b:.3e}; {run_b['steps']}; {run_b['nfev']}")
+    row("   nominal: max |dt_event| vs JAX run [s]", f"{event_dt(run_b['event_time'], jax_times, names):.2e}")
+    threads = numba.get_num_threads()
+    missions = [_fourstage.Mission(DECK, kt[i], ki[i]) for i in range(n_dp5)]
+    start = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+        runs = list(pool.map(lambda m: m.run_dp5(rtol_b, atol_b), missions))
+    wall = time.perf_counter() - start
+    dp5_dt = max(event_dt(r["event_time"], np.asarray(batch.event_time[i]), names) for i, r in enumerate(runs))
+    dp5_da = max(abs(semi_major_axis(r["x"][:3], r["x"][3:6]) - semi_major_axis(batch.y_final.r[i], batch.y_final.v[i]))
+                 for i, r in enumerate(runs))
+    steps = np.array([r["steps"] for r in runs])
+    dp5_rate = n_dp5 / wall
+    row(f"   {n_dp5} dispersed over {threads} thread(s): wall [s]; steps median / max", f"{wall:.2f}; "
+        f"{int(np.median(steps))} / {steps.max()}")
+    row("   vs the JAX batch: max |dt_event| [s]; max |da_final| [m]", f"{dp5_dt:.2e}; {dp5_da:.3e}")
+    row("   trajectories per second", f"{dp5_rate:,.1f}")
+    fig["numba_dp5"] = dict(rtol=rtol_b, atol=atol_b, nominal_error_m=err_b, rate=dp5_rate, threads=threads,
+                            max_dt_event_s=dp5_dt, max_da_m=dp5_da, runs=n_dp5)
+
+    # c. interpreted RHS
+    interp = _fourstage.Mission(DECK, jit=False)
+    start = time.perf_counter()
+    r = interp.run_scipy(method, rtol, atol)
+    py_s = time.perf_counter() - start
+    row(f"c. solve_ivp {method} rtol {rtol:.2g}, interpreted RHS, nominal: [s]; nfev; |dr| vs a. [m]",
+        f"{py_s:.2f}; {r['nfev']}; {np.linalg.norm(r['x'][:3] - run['x'][:3]):.1e}")
+    fig["scipy_python"] = dict(rate=1.0 / py_s, seconds=py_s)
+    return fig
 
 
 def main():
     """Run the four sections and print the report."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=1000, help="dispersed missions in the vmap batch")
-    parser.add_argument("--scipy-runs", type=int, default=10, help="dispersed missions run with solve_ivp")
+    parser.add_argument("--baseline-runs", type=int, default=10, help="dispersed missions flown by solve_ivp")
+    parser.add_argument("--dp5-runs", type=int, default=200, help="dispersed missions flown by the numba DP5")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls behind the single-mission median")
     parser.add_argument("--batch-repeats", type=int, default=1,
                         help="timed batch calls (after one untimed-for-the-median first call)")
     args = parser.parse_args()
-    n_scipy = min(args.scipy_runs, args.batch)
+    n_loop, n_dp5 = min(args.baseline_runs, args.batch), min(args.dp5_runs, args.batch)
     wall = time.perf_counter()
 
-    start_digest = report_environment()
+    env = report_environment()
     program, nominal, run_s, compile_total = bench_single(args.repeats)
-    program_off = build_mission(no_grid(load_deck(DECK)))
+    spec = load_deck(DECK)
+    program_off = build_mission(with_solver(spec))
     kt, ki = dispersions(args.batch)
-    batch, vmap_rate = bench_batch(program_off, kt, ki, args.batch_repeats)
-    method, rtol, atol, scipy_rate, scipy_mean_rate = bench_scipy(program_off, nominal, kt, ki, batch, n_scipy)
+    batch, vmap_rate, batch_s, steps_paid, _ = bench_batch(program_off, kt, ki, args.batch_repeats)
+    cost_1, cost_b = vector_field_cost_us(program_off, kt, ki)
+    evals = TSIT5_STAGES * steps_paid
+    per_traj_us = 1e6 * batch_s / args.batch
+    physics = evals * cost_b / per_traj_us
+    row("vector field, compiled loop: one state / per vmapped member [us]",
+        f"{cost_1:.2f} / {cost_b:.2f}")
+    row(f"RHS evaluations paid per member (steps paid x {TSIT5_STAGES} stages)", f"{evals}")
+    row("batch cost per trajectory [us]; vector field (evals x member cost)",
+        f"{per_traj_us:,.0f}; {evals * cost_b:,.0f} = {100 * physics:.0f} %")
 
-    ratio, mean_ratio = vmap_rate / scipy_rate, vmap_rate / scipy_mean_rate
-
-    def verdict(x):
-        return f"(target >= {RATIO_TARGET:g}x: {'met' if x >= RATIO_TARGET else 'NOT met'})"
-
-    print("\n4. Summary")
-    row("diffrax + vmap trajectories per second (whole batch)", f"{vmap_rate:,.1f}")
-    row(f"scipy solve_ivp loop trajectories per second ({method}, rtol {rtol:.2g})", "")
-    row("  1 / median time (a typical sample)", f"{scipy_rate:,.2f}")
-    row(f"  {n_scipy} / total time (the {n_scipy} samples, slow ones included)", f"{scipy_mean_rate:,.2f}")
-    row("ratio vmap / scipy, against the scipy median", f"{ratio:,.1f}x   {verdict(ratio)}")
-    row("ratio vmap / scipy, against the scipy total", f"{mean_ratio:,.1f}x   {verdict(mean_ratio)}")
-    row("ratio single jitted mission (nominal) / scipy median", f"{1.0 / run_s / scipy_rate:,.1f}x")
+    fig = bench_baselines(program_off, spec, nominal, batch, kt, ki, n_loop, n_dp5)
+    a, b = fig["scipy_numba"], fig["numba_dp5"]
+    print("\n4. Summary (trajectories per second; baselines at the JAX run's nominal final-position accuracy)")
+    row("diffrax + vmap (whole batch)", f"{vmap_rate:,.1f}")
+    row(f"a. solve_ivp {a['method']} + numba RHS: 1 / median; n / total",
+        f"{a['rate_median']:,.2f}; {a['rate_total']:,.2f}   vmap / this = {vmap_rate / a['rate_median']:,.1f}x; "
+        f"{vmap_rate / a['rate_total']:,.1f}x")
+    row(f"b. numba DP5, {b['threads']} thread(s)", f"{b['rate']:,.1f}   vmap / this = {vmap_rate / b['rate']:,.2f}x")
+    row("c. solve_ivp, interpreted RHS (nominal)", f"{fig['scipy_python']['rate']:,.3f}   vmap / this = "
+        f"{vmap_rate / fig['scipy_python']['rate']:,.0f}x")
+    row("single jitted mission (nominal, output grid on)", f"{1.0 / run_s:,.1f}")
     row("compile time of run_mission (bundled deck)", f"{compile_total:.1f} s   (target < {COMPILE_TARGET_S:g} s: "
         f"{'met' if compile_total < COMPILE_TARGET_S else 'NOT met'})")
-    row("jax version; CPU cores", f"{jax.__version__}; {os.cpu_count()}")
-    end_digest = source_digest()
-    row("library at end", f"{'unchanged' if end_digest == start_digest else 'CHANGED during the run: ' + end_digest}")
-    row("load average at end (1 / 5 / 15 min)", load())
+    row("vector-field share of the batch's time", f"{100 * physics:.0f} %")
     row("total wall time of this script [s]", f"{time.perf_counter() - wall:.0f}")
+    finish("bench_mission", env, dict(
+        batch=args.batch,
+        rates=dict(vmap=vmap_rate, scipy_numba_median=a["rate_median"], scipy_numba_total=a["rate_total"],
+                   numba_dp5=b["rate"], scipy_python=fig["scipy_python"]["rate"], single_jit=1.0 / run_s),
+        ratios=dict(vmap_over_scipy_numba=vmap_rate / a["rate_median"], vmap_over_numba_dp5=vmap_rate / b["rate"],
+                    vmap_over_scipy_python=vmap_rate / fig["scipy_python"]["rate"]),
+        compile_s=compile_total,
+        vector_field=dict(us_per_eval_single=cost_1, us_per_eval_batch_member=cost_b, evals_paid=evals,
+                          batch_us_per_trajectory=per_traj_us, physics_fraction=physics),
+        baselines=fig))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,533 @@
+"""The bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``) re-implemented outside JAX.
+
+A baseline for ``bench_mission.py``: the models the deck selects, written in plain Python on scalars (``math``
+and small NumPy arrays, so the same source runs interpreted and compiled by ``numba.njit``), the deck's event
+sequence as a plain Python list of phases, and two drivers: ``scipy.integrate.solve_ivp`` (events as SciPy
+event functions) and the numba Dormand-Prince 5(4) of ``_dopri5.py``. Nothing here calls the library's
+executive or its tables; the numbers (masses, thrusts, criteria) are read from the deck file itself.
+
+Models, as the library's (read from its sources; references there):
+
+* Earth: WGS-84 ellipsoid rotating about ECI z at 7.292115e-5 rad/s, ECI = ECEF at t = 0; geodetic altitude by
+  Bowring's iteration (4 iterations).
+* Gravity: point mass + J2 in closed form, WGS-84 constants (GM 3.986004418e14 m^3/s^2, J2 = -sqrt(5) C20 with
+  C20 = -0.484166774985e-3, R = 6378137 m) (Vallado, 4th ed., eq. 8-30).
+* Atmosphere: U.S. Standard Atmosphere 1976, closed form below 86 km (NOAA-S/T 76-1562 section 1.2); above,
+  the library's data file ``environment/data/us1976_upper.csv`` (ln P, ln rho and their slopes) interpolated by
+  cubic Hermite polynomials in log space, shifted to be continuous at 86 km; speed of sound sqrt(1.4 P / rho).
+* Aerodynamics: drag ``qbar S C_D(M)`` against the Earth-relative velocity (no wind), C_D linear in Mach.
+* Propulsion: ``F = max(F_vac - A_e p, 0)`` along body x, ``mdot = F_vac / (Isp g0)`` (Sutton & Biblarz, eq. 3-21).
+* Mass: staged; propellant = m - burnout mass of the current configuration; jettison drops the burning stage's
+  dry mass and any propellant left in it.
+* Guidance (3DOF: body x = commanded thrust direction): :data:`GUIDANCE`, a name -> function table.
+* State: ``x = [r_eci (3) [m], v_eci (3) [m/s], m [kg], angle travelled by r [rad]]`` (the library's
+  ``angular_rate`` extra, |r x v| / r^2, integrated for the ``orbits`` criterion).
+"""
+
+import functools
+import math
+import tomllib
+from importlib import resources
+
+import numba
+import numpy as np
+
+import _dopri5
+
+# --- constants -----------------------------------------------------------------------------------
+
+A_EARTH = 6378137.0  # WGS-84 semi-major axis [m]
+F_EARTH = 1.0 / 298.257223563  # flattening [-]
+OMEGA = 7.292115e-5  # Earth rotation rate [rad/s]
+E2 = F_EARTH * (2.0 - F_EARTH)
+B_EARTH = A_EARTH * (1.0 - F_EARTH)
+EP2 = E2 / (1.0 - E2)
+MU = 3.986004418e14  # [m^3/s^2]
+J2 = -math.sqrt(5.0) * -0.484166774985e-3  # [-]
+R_J2 = 6378137.0  # [m]
+G0 = 9.80665  # Isp reference gravity [m/s^2]
+EVENT_TOLERANCE = 1e-8  # a normalised criterion within this of zero when its phase starts fires at once
+
+# U.S. 1976 below 86 km
+R0 = 6356766.0  # [m]
+R_STAR = 8.31432  # [J/(mol K)]
+M0 = 28.9644e-3  # [kg/mol]
+GMR = G0 * M0 / R_STAR  # [K/m']
+GAMMA = 1.4
+Z_86 = 86e3
+H_LEVELS = np.array([0.0, 11e3, 20e3, 32e3, 47e3, 51e3, 71e3, R0 * Z_86 / (R0 + Z_86)])
+LAPSE = np.array([-6.5e-3, 0.0, 1e-3, 2.8e-3, 0.0, -2.8e-3, -2e-3])
+
+
+def _levels():
+    t, p = [288.15], [101325.0]
+    for i in range(LAPSE.size):
+        dh = H_LEVELS[i + 1] - H_LEVELS[i]
+        t.append(t[i] + LAPSE[i] * dh)
+        p.append(p[i] * (math.exp(-GMR * dh / t[i]) if LAPSE[i] == 0.0 else (t[i] / t[i + 1]) ** (GMR / LAPSE[i])))
+    return np.array(t), np.array(p)
+
+
+T_LEVEL, P_LEVEL = _levels()
+_UPPER = np.loadtxt(resources.files("flightsim_jax").joinpath("environment/data/us1976_upper.csv")
+                    .read_text().splitlines(), delimiter=",").T
+Z_UP, LNP_UP, DLNP_UP, LNRHO_UP, DLNRHO_UP = (np.ascontiguousarray(a) for a in _UPPER)
+W_UP = np.where(np.diff(Z_UP) > 0.0, np.diff(Z_UP), 1.0)
+LNP_SHIFT = math.log(P_LEVEL[-1]) - LNP_UP[0]
+LNRHO_SHIFT = math.log(P_LEVEL[-1] * M0 / (R_STAR * T_LEVEL[-1])) - LNRHO_UP[0]
+
+# --- parameter vector of a phase ------------------------------------------------------------------
+
+P_THRUST, P_ISP, P_EXIT, P_AREA, P_BURNOUT, P_G, P_NCD, P_CD = 0, 1, 2, 3, 4, 5, 9, 10
+"""``par`` layout: vacuum thrust [N] (0: engine off), Isp [s], exit area [m^2], drag reference area [m^2] (0: no
+aerodynamics), burnout mass [kg], four guidance parameters, n, then the C_D table (n Mach breakpoints, n values)."""
+
+Q_TIME, Q_PROPELLANT, Q_VGO, Q_PERI, Q_APO, Q_FPA, Q_SMA, Q_ORBITS, Q_ALT = range(9)
+QUANTITIES = {"time": Q_TIME, "propellant": Q_PROPELLANT, "guidance.v_go_magnitude": Q_VGO,
+              "periapsis_altitude": Q_PERI, "apoapsis_altitude": Q_APO, "inertial_flight_path_angle": Q_FPA,
+              "semi_major_axis": Q_SMA, "orbits": Q_ORBITS, "altitude": Q_ALT}
+"""Criterion quantities -> index in the vector :func:`quantities` returns (apsis altitudes above A_EARTH, as the
+library's)."""
+
+# --- environment kernels (numba-compatible Python) -----------------------------------------------
+
+
+def geodetic_altitude(x, y, z):
+    """WGS-84 height above the ellipsoid [m] of an ECEF position [m] (Bowring, 4 iterations)."""
+    p = math.sqrt(x * x + y * y + 1e-30)
+    beta = math.atan2(z, (1.0 - F_EARTH) * p)
+    lat = beta
+    for _ in range(4):
+        lat = math.atan2(z + EP2 * B_EARTH * math.sin(beta) ** 3, p - E2 * A_EARTH * math.cos(beta) ** 3)
+        beta = math.atan2((1.0 - F_EARTH) * math.sin(lat), math.cos(lat))
+    s, c = math.sin(lat), math.cos(lat)
+    n = A_EARTH / math.sqrt(1.0 - E2 * s * s)
+    return p * c + (z + E2 * n * s) * s - n
+
+
+def us1976(z):
+    """``(pressure [Pa], density [kg/m^3], speed of sound [m/s])`` at geometric altitude ``z`` [m]."""
+    if z < Z_86:
+        h = R0 * z / (R0 + z)
+        i = 0
+        while i < LAPSE.size - 1 and h >= H_LEVELS[i + 1]:
+            i += 1
+        dh = h - H_LEVELS[i]
+        t_m = T_LEVEL[i] + LAPSE[i] * dh
+        if LAPSE[i] == 0.0:
+            p = P_LEVEL[i] * math.exp(-GMR * dh / T_LEVEL[i])
+        else:
+            p = P_LEVEL[i] * math.exp(-GMR * math.log1p(LAPSE[i] * dh / T_LEVEL[i]) / LAPSE[i])
+        rho = p * M0 / (R_STAR * t_m)
+    else:
+        zt = min(z, Z_UP[-1])
+        beyond = z - zt
+        i = min(max(np.searchsorted(Z_UP, zt, side="right") - 1, 0), Z_UP.size - 2)
+        w = W_UP[i]
+        s = (zt - Z_UP[i]) / w
+        v0, v1, d0, d1 = LNP_UP[i], LNP_UP[i + 1], DLNP_UP[i] * w, DLNP_UP[i + 1] * w
+        lnp = v0 + s * (d0 + s * (3.0 * (v1 - v0) - 2.0 * d0 - d1 + s * (2.0 * (v0 - v1) + d0 + d1)))
+        v0, v1, d0, d1 = LNRHO_UP[i], LNRHO_UP[i + 1], DLNRHO_UP[i] * w, DLNRHO_UP[i + 1] * w
+        lnr = v0 + s * (d0 + s * (3.0 * (v1 - v0) - 2.0 * d0 - d1 + s * (2.0 * (v0 - v1) + d0 + d1)))
+        p = math.exp(lnp + beyond * DLNP_UP[-1] + LNP_SHIFT)
+        rho = math.exp(lnr + beyond * DLNRHO_UP[-1] + LNRHO_SHIFT)
+    return p, rho, math.sqrt(GAMMA * p / rho)
+
+
+def j2_gravity(x, y, z):
+    """Point mass + J2 acceleration [m/s^2], ECI, at ECI position [m] (Vallado eq. 8-30)."""
+    r2 = x * x + y * y + z * z
+    k = 1.5 * J2 * R_J2 * R_J2 / r2
+    zz = 5.0 * z * z / r2
+    scale = -MU / (r2 * math.sqrt(r2))
+    return scale * x * (1.0 + k * (1.0 - zz)), scale * y * (1.0 + k * (1.0 - zz)), scale * z * (1.0 + k * (3.0 - zz))
+
+
+def table(x, par):
+    """C_D of the table in ``par`` at Mach ``x``, linear, end values held."""
+    n = int(par[P_NCD])
+    if x <= par[P_CD]:
+        return par[P_CD + n]
+    for j in range(1, n):
+        if x <= par[P_CD + j]:
+            x0, x1 = par[P_CD + j - 1], par[P_CD + j]
+            return par[P_CD + n + j - 1] + (x - x0) / (x1 - x0) * (par[P_CD + n + j] - par[P_CD + n + j - 1])
+    return par[P_CD + 2 * n - 1]
+
+
+# --- guidance laws: (t, x, v_rel (3,), gravity (3,), par) -> [direction (3), |v_go|] ------------------
+
+
+def constant_attitude(t, x, v_rel, grav, par):
+    """Body x fixed in ECI: the unit vector ``par[P_G:P_G+3]`` (set at t0 from the reference frame and the
+    pitch/yaw angles). |v_go| = 0."""
+    return np.array([par[P_G], par[P_G + 1], par[P_G + 2], 0.0])
+
+
+def zero_lift(t, x, v_rel, grav, par):
+    """Body x along the Earth-relative velocity (gravity turn). |v_go| = 0."""
+    n = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
+    if n == 0.0:  # on the pad: up (the library takes the geodetic up; not reached in this deck)
+        rn = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
+        return np.array([x[0] / rn, x[1] / rn, x[2] / rn, 0.0])
+    return np.array([v_rel[0] / n, v_rel[1] / n, v_rel[2] / n, 0.0])
+
+
+def velocity_required(t, x, v_rel, grav, par):
+    """Explicit velocity-required steering into the circle of radius ``par[P_G]`` (the library's
+    ``velocity_required_steering``; ``par[P_G:P_G+4]`` = target radius [m], assumed thrust [N], radial time
+    constant [s], v_go cut-off aim [m/s])."""
+    r_t, thrust, tau0, cutoff = par[P_G], par[P_G + 1], par[P_G + 2], par[P_G + 3]
+    r = x[0:3]
+    v = x[3:6]
+    m = x[6]
+    rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+    i_r = r / rn
+    h = np.array([r[1] * v[2] - r[2] * v[1], r[2] * v[0] - r[0] * v[2], r[0] * v[1] - r[1] * v[0]])
+    i_h = h / math.sqrt(h[0] ** 2 + h[1] ** 2 + h[2] ** 2)
+    i_t = np.array([i_h[1] * i_r[2] - i_h[2] * i_r[1], i_h[2] * i_r[0] - i_h[0] * i_r[2],
+                    i_h[0] * i_r[1] - i_h[1] * i_r[0]])
+    v_r = v[0] * i_r[0] + v[1] * i_r[1] + v[2] * i_r[2]
+    v_t = v[0] * i_t[0] + v[1] * i_t[1] + v[2] * i_t[2]
+    v_h_req = math.sqrt(MU * r_t) / rn
+    a_thrust = max(thrust / m, 1e-9)
+    t_go = max(v_h_req - v_t, 0.0) / a_thrust
+    tau = max(2.0 * t_go / 3.0, tau0)
+    v_r_req = -(rn - r_t) / tau
+    v_go = (v_h_req + cutoff) * i_t + v_r_req * i_r - v
+    a_r = (8.0 / 3.0) * (v_r_req - v_r) / tau
+    g_eff = grav + (v_t * v_t / rn) * i_r
+    g_eff_r = g_eff[0] * i_r[0] + g_eff[1] * i_r[1] + g_eff[2] * i_r[2]
+    g_eff_t = g_eff[0] * i_t[0] + g_eff[1] * i_t[1] + g_eff[2] * i_t[2]
+    sin_theta = min(max((a_r - g_eff_r) / a_thrust, -0.97), 0.97)
+    cos_theta = math.sqrt(1.0 - sin_theta * sin_theta)
+    vgo_r = v_go[0] * i_r[0] + v_go[1] * i_r[1] + v_go[2] * i_r[2]
+    hor = v_go - vgo_r * i_r
+    i_go = hor / math.sqrt(hor[0] ** 2 + hor[1] ** 2 + hor[2] ** 2)
+    d = cos_theta * i_go + sin_theta * i_r - (g_eff_t / a_thrust) * i_t
+    d = d / math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    return np.array([d[0], d[1], d[2], math.sqrt(v_go[0] ** 2 + v_go[1] ** 2 + v_go[2] ** 2)])
+
+
+GUIDANCE = {"constant_attitude": constant_attitude, "zero_lift": zero_lift, "velocity_required": velocity_required}
+"""Guidance law name (as the deck's) -> function. A new law (e.g. PEG) is one more function and one more line."""
+
+_KERNELS = (geodetic_altitude, us1976, j2_gravity, table)
+_JIT_KERNELS = tuple(numba.njit(f) for f in _KERNELS)
+_JIT_GUIDANCE = {name: numba.njit(f) for name, f in GUIDANCE.items()}
+
+
+@functools.lru_cache(maxsize=None)
+def make_functions(guidance_name, jit=True):
+    """``(rhs(t, x, par) -> dx/dt, quantities(t, x, par) -> criterion quantities, event(t, x, par, ref) -> g)``
+    with the named guidance law; numba-compiled when ``jit``, else plain Python (the same source)."""
+    geo, atm, grav_fn, cd_of = _JIT_KERNELS if jit else _KERNELS
+    law = (_JIT_GUIDANCE if jit else GUIDANCE)[guidance_name]
+
+    def environment(t, x):
+        th = OMEGA * t
+        c, s = math.cos(th), math.sin(th)
+        alt = geo(c * x[0] + s * x[1], -s * x[0] + c * x[1], x[2])
+        gx, gy, gz = grav_fn(x[0], x[1], x[2])
+        v_rel = np.array([x[3] + OMEGA * x[1], x[4] - OMEGA * x[0], x[5]])
+        return alt, np.array([gx, gy, gz]), v_rel
+
+    env = numba.njit(environment) if jit else environment
+
+    def rhs(t, x, par):
+        alt, g, v_rel = env(t, x)
+        p, rho, a = atm(alt)
+        u = law(t, x, v_rel, g, par)
+        thrust = max(par[P_THRUST] - par[P_EXIT] * p, 0.0)
+        mdot = par[P_THRUST] / (par[P_ISP] * G0)
+        m = x[6]
+        acc = g + (thrust / m) * u[0:3]
+        if par[P_AREA] > 0.0:
+            speed = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
+            if speed > 0.0:
+                acc = acc - (0.5 * rho * speed * par[P_AREA] * cd_of(speed / a, par) / m) * v_rel
+        out = np.empty(8)
+        out[0:3] = x[3:6]
+        out[3:6] = acc
+        out[6] = -mdot
+        rxv = np.array([x[1] * x[5] - x[2] * x[4], x[2] * x[3] - x[0] * x[5], x[0] * x[4] - x[1] * x[3]])
+        out[7] = math.sqrt(rxv[0] ** 2 + rxv[1] ** 2 + rxv[2] ** 2) / (x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
+        return out
+
+    def quantities(t, x, par):
+        alt, g, v_rel = env(t, x)
+        u = law(t, x, v_rel, g, par)
+        r = x[0:3]
+        v = x[3:6]
+        rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+        vn = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+        h = np.array([r[1] * v[2] - r[2] * v[1], r[2] * v[0] - r[0] * v[2], r[0] * v[1] - r[1] * v[0]])
+        hn = math.sqrt(h[0] ** 2 + h[1] ** 2 + h[2] ** 2)
+        energy = 0.5 * vn * vn - MU / rn
+        vxh = np.array([v[1] * h[2] - v[2] * h[1], v[2] * h[0] - v[0] * h[2], v[0] * h[1] - v[1] * h[0]])
+        e_vec = vxh / MU - r / rn
+        e = math.sqrt(e_vec[0] ** 2 + e_vec[1] ** 2 + e_vec[2] ** 2)
+        semi_latus = hn * hn / MU
+        q = np.empty(9)
+        q[Q_TIME] = t
+        q[Q_PROPELLANT] = x[6] - par[P_BURNOUT]
+        q[Q_VGO] = u[3]
+        q[Q_PERI] = semi_latus / (1.0 + e) - A_EARTH
+        q[Q_APO] = semi_latus / max(1.0 - e, 1e-12) - A_EARTH
+        q[Q_FPA] = math.asin(min(max((r[0] * v[0] + r[1] * v[1] + r[2] * v[2]) / (rn * max(vn, 1e-12)), -1.0), 1.0))
+        q[Q_SMA] = -MU / (2.0 * energy)
+        q[Q_ORBITS] = x[7] / (2.0 * math.pi)
+        q[Q_ALT] = alt
+        return q
+
+    qty = numba.njit(quantities) if jit else quantities
+
+    def event(t, x, par, ref):
+        """min over the criteria in ``ref`` (rows of 5: quantity index, target, rising (1) or falling (0),
+        scale, reference value) of the normalised criterion ``g``."""
+        q = qty(t, x, par)
+        g = 1e6
+        for c in range(ref.size // 5):
+            value = q[int(ref[5 * c])] - ref[5 * c + 4]
+            gc = (ref[5 * c + 1] - value) if ref[5 * c + 2] > 0.5 else (value - ref[5 * c + 1])
+            g = min(g, gc / ref[5 * c + 3])
+        return g
+
+    if jit:
+        return numba.njit(rhs), qty, numba.njit(event)
+    return rhs, qty, event
+
+
+# --- the deck's event sequence ------------------------------------------------------------------------
+
+
+def load_deck_toml(path):
+    """The deck as a plain dict (``tomllib``) and its events by name."""
+    with open(path, "rb") as fh:
+        deck = tomllib.load(fh)
+    return deck, {e["name"]: e for e in deck["events"]}
+
+
+def phases(deck_events):
+    """The deck's flight as a plain list of events, in the order they end phases (E1 starts the flight).
+
+    Each entry: ``name``; ``criteria`` (the deck's, quantity / target / direction / scale / since); ``side``: the
+    roving and secondary events monitored during the phase that ends here (they set no inputs, so they only
+    split the library's phases: here they are recorded, not restarted at); ``jettison``; and ``set``, the t0
+    changes (``stage``, ``rocket`` = (thrust, Isp, exit area) or None, ``area`` (0: no drag), ``guidance`` =
+    (law, reference frame, pitch [rad], yaw [rad]) or (law, parameters)).
+    """
+    def inp(name, slot):
+        return deck_events[name]["inputs"][slot]
+
+    def rocket(name):
+        p = inp(name, "propulsion")
+        return (p["thrust_vac"], p["isp_vac"], p["exit_area"])
+
+    vr = inp("E4", "guidance")
+    return [
+        dict(name="E1", set=dict(stage=inp("E1", "mass")["stage"], rocket=rocket("E1"),
+                                 area=inp("E1", "aerodynamics")["area"],
+                                 guidance=("constant_attitude", "launch", math.radians(inp("E1", "guidance")["pitch_deg"]),
+                                           math.radians(inp("E1", "guidance")["yaw_deg"])))),
+        dict(name="E2", set=dict(guidance=("zero_lift",))),
+        dict(name="E3", jettison=True, set=dict(stage=inp("E3", "mass")["stage"], rocket=rocket("E3"),
+                                                area=inp("E3", "aerodynamics")["area"])),
+        dict(name="E4", jettison=True, set=dict(stage=inp("E4", "mass")["stage"], rocket=rocket("E4"),
+                                                guidance=("velocity_required", (vr["target_radius"], vr["thrust"],
+                                                          vr["radial_time_constant"], vr["v_go_cutoff"])))),
+        dict(name="E5", jettison=True, set=dict(stage=inp("E5", "mass")["stage"], rocket=None, area=0.0,
+                                                guidance=("constant_attitude", "event_velocity",
+                                                          math.radians(inp("E5", "guidance")["pitch_deg"]),
+                                                          math.radians(inp("E5", "guidance")["yaw_deg"])))),
+        dict(name="E6", set=dict(rocket=rocket("E6"), guidance=("constant_attitude", "event_velocity", None, None))),
+        dict(name="E7", side=("S1", "R1"), set=dict(rocket=None)),
+        dict(name="E8", side=("R1",), set=dict(rocket="last", guidance=("constant_attitude", "event_velocity",
+                                                                       None, None))),
+        dict(name="E9", side=("R1",), set=dict(rocket=None)),
+        dict(name="E10", side=("R1",), set=dict()),
+    ]
+
+
+def dcm_ned_from_ecef(lat, lon):
+    """Rows: North, East, Down unit vectors in ECEF at geodetic latitude, longitude [rad]."""
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    return np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])
+
+
+def velocity_frame(r, v):
+    """Columns x, y, z of the velocity frame: x along v, z toward the Earth in the r-v plane (as the library's)."""
+    x = v / np.linalg.norm(v)
+    z = -r + np.dot(r, x) * x
+    z = z / np.linalg.norm(z)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+class Mission:
+    """The four-stage mission, numbers from the deck file, with thrust (set at E4 and later) and Isp
+    dispersion factors; :meth:`run_scipy` and :meth:`run_dp5` fly it."""
+
+    def __init__(self, deck_path, thrust_factor=1.0, isp_factor=1.0, jit=True):
+        deck, ev = load_deck_toml(deck_path)
+        self.deck, self.events, self.jit = deck, ev, jit
+        self.phases = phases(ev)
+        self.names = [p["name"] for p in self.phases]
+        mass = ev["E1"]["inputs"]["mass"]
+        self.dry = np.asarray(mass["dry_masses"], float)
+        self.prop = np.asarray(mass["propellant_masses"], float)
+        self.payload = float(mass["payload_mass"])
+        cd = deck["tables"][ev["E1"]["inputs"]["aerodynamics"]["cd"]]
+        self.cd = np.concatenate([[len(cd["breakpoints"])], cd["breakpoints"], cd["values"]]).astype(float)
+        self.kt, self.ki = float(thrust_factor), float(isp_factor)
+        self.t_max = float(deck["solver"]["t_max"])
+        self.side = {e["name"]: e["criteria"] for e in deck["events"] if e["class"] != "ordered_primary"}
+        ini = deck["initial"]
+        self.lat, self.lon = math.radians(ini["latitude_deg"]), math.radians(ini["longitude_deg"])
+        self.functions = {name: make_functions(name, jit) for name in GUIDANCE}
+
+    def burnout_mass(self, stage):
+        return self.payload + self.dry[stage:].sum() + self.prop[stage + 1:].sum()
+
+    def initial_state(self):
+        """``x0`` on the pad at t = 0 (ECI = ECEF), liftoff mass, zero angle."""
+        a, lat, lon = A_EARTH, self.lat, self.lon
+        n = a / math.sqrt(1.0 - E2 * math.sin(lat) ** 2)
+        r = np.array([n * math.cos(lat) * math.cos(lon), n * math.cos(lat) * math.sin(lon), n * (1 - E2) * math.sin(lat)])
+        v = np.cross([0.0, 0.0, OMEGA], r)
+        m = self.payload + self.dry.sum() + self.prop.sum()
+        return np.concatenate([r, v, [m, 0.0]])
+
+    def apply(self, k, t, x, cfg):
+        """t0 of event ``k``: jettison, then the event's inputs; returns the new state and configuration."""
+        ph = self.phases[k]
+        x = x.copy()
+        cfg = dict(cfg)
+        if ph.get("jettison"):
+            x[6] = self.burnout_mass(cfg["stage"]) - self.dry[cfg["stage"]]
+        s = ph["set"]
+        if "stage" in s:
+            cfg["stage"] = s["stage"]
+        if "rocket" in s:
+            if s["rocket"] is None:
+                cfg["rocket"] = None
+            elif s["rocket"] == "last":
+                cfg["rocket"] = cfg["last_rocket"]
+            else:
+                thrust, isp, exit_area = s["rocket"]
+                disperse = self.names.index(ph["name"]) >= self.names.index("E4")
+                cfg["rocket"] = (thrust * (self.kt if disperse else 1.0), isp * self.ki, exit_area)
+                cfg["last_rocket"] = cfg["rocket"]
+        if "area" in s:
+            cfg["area"] = s["area"]
+        if "guidance" in s:
+            g = s["guidance"]
+            if g[0] == "constant_attitude":
+                frame, pitch, yaw = g[1], g[2], g[3]
+                pitch = cfg.get("pitch", 0.0) if pitch is None else pitch
+                yaw = cfg.get("yaw", 0.0) if yaw is None else yaw
+                cfg["pitch"], cfg["yaw"] = pitch, yaw
+                c_eci_ref = (dcm_ned_from_ecef(self.lat, self.lon).T if frame == "launch"
+                             else velocity_frame(x[0:3], x[3:6]))
+                body_x = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])
+                cfg["guidance"] = ("constant_attitude", tuple(c_eci_ref @ body_x) + (0.0,))
+            elif g[0] == "zero_lift":
+                cfg["guidance"] = ("zero_lift", (0.0, 0.0, 0.0, 0.0))
+            else:
+                cfg["guidance"] = (g[0], tuple(g[1]))
+        return x, cfg
+
+    def par(self, cfg):
+        rocket = cfg["rocket"] or (0.0, 1.0, 0.0)
+        return np.concatenate([[rocket[0], rocket[1], rocket[2], cfg["area"], self.burnout_mass(cfg["stage"])],
+                               cfg["guidance"][1], self.cd])
+
+    def criteria_rows(self, criteria, refs):
+        """``ref`` rows of :func:`make_functions`' event for a list of deck criteria."""
+        rows = []
+        for c in criteria:
+            since = c.get("since")
+            rows += [QUANTITIES[c["quantity"]], c["target"], 1.0 if c.get("direction", "rising") == "rising" else 0.0,
+                     c.get("scale", 1.0), refs[since][QUANTITIES[c["quantity"]]] if since else 0.0]
+        return np.asarray(rows, float)
+
+    def _fly(self, integrate):
+        """The phase loop; ``integrate(functions, t, x, par, ref, side_refs) -> (t_e, x_e, side_times, steps,
+        nfev)``."""
+        x = self.initial_state()
+        t = 0.0
+        x, cfg = self.apply(0, t, x, dict(stage=0, rocket=None, area=0.0))
+        quantities_at = {}
+        times = {"E1": t}
+        fired_side = set()
+        steps = nfev = 0
+        fns = self.functions[cfg["guidance"][0]]
+        quantities_at["E1"] = np.asarray(fns[1](t, x, self.par(cfg)))
+        for k in range(1, len(self.phases)):
+            ph = self.phases[k]
+            fns = self.functions[cfg["guidance"][0]]
+            par = self.par(cfg)
+            ref = self.criteria_rows(self.events[ph["name"]]["criteria"], quantities_at)
+            side = [s for s in ph.get("side", ()) if s not in fired_side]
+            side_refs = [self.criteria_rows(self.side[s], quantities_at) for s in side]
+            if fns[2](t, x, par, ref) <= EVENT_TOLERANCE:  # already at zero: a zero-length phase
+                t_e, x_e, side_t = t, x, [None] * len(side)
+            else:
+                t_e, x_e, side_t, ns, nf = integrate(fns, t, x, par, ref, side_refs)
+                steps, nfev = steps + ns, nfev + nf
+            for s, ts in zip(side, side_t):
+                if ts is not None:
+                    times[s] = ts
+                    fired_side.add(s)
+            t = t_e
+            x, cfg = self.apply(k, t, x_e, cfg)
+            times[ph["name"]] = t
+            quantities_at[ph["name"]] = np.asarray(self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
+        return dict(event_time=times, x=x, steps=steps, nfev=nfev)
+
+    def run_scipy(self, method, rtol, atol):
+        """Fly with ``solve_ivp``: terminal events for the phase's criteria, non-terminal ones for its side
+        events. Returns ``dict(event_time={name: t}, x=final state, steps, nfev)``."""
+        from scipy.integrate import solve_ivp
+
+        def integrate(fns, t, x, par, ref, side_refs):
+            rhs, _, event = fns
+            terminal = []
+            for j in range(ref.size // 5):
+                def g(tt, xx, row=ref[5 * j:5 * j + 5]):
+                    return event(tt, xx, par, row)
+                g.terminal, g.direction = True, -1
+                terminal.append(g)
+            side = []
+            for row in side_refs:
+                def g(tt, xx, row=row):
+                    return event(tt, xx, par, row)
+                g.terminal, g.direction = False, -1
+                side.append(g)
+            sol = solve_ivp(lambda tt, xx: rhs(tt, xx, par), (t, self.t_max), x, method=method, rtol=rtol, atol=atol,
+                            events=terminal + side)
+            if sol.status != 1:
+                raise RuntimeError(f"solve_ivp {method}: phase from t = {t:.3f} s ended without its event "
+                                   f"({sol.message})")
+            hits = [(sol.t_events[j][0], j) for j in range(len(terminal)) if sol.t_events[j].size]
+            t_e, j = min(hits)
+            x_e = sol.y_events[j][0]
+            side_t = [float(sol.t_events[len(terminal) + i][0]) if sol.t_events[len(terminal) + i].size else None
+                      for i in range(len(side))]
+            return float(t_e), np.asarray(x_e), side_t, sol.t.size - 1, sol.nfev
+
+        return self._fly(integrate)
+
+    def run_dp5(self, rtol, atol, max_steps=100_000):
+        """Fly with the numba Dormand-Prince 5(4) (``_dopri5.solve``); side events are not monitored (they set
+        no inputs). Returns as :meth:`run_scipy`."""
+        empty = np.zeros(0)
+
+        def integrate(fns, t, x, par, ref, side_refs):
+            rhs, _, event = fns
+            t_e, x_e, _, ns, nf, status = _dopri5.solve(rhs, event, t, self.t_max, x, par, ref, empty, rtol, atol,
+                                                        max_steps)
+            if status != _dopri5.STATUS_EVENT:
+                raise RuntimeError(f"numba DP5: phase from t = {t:.3f} s ended without its event (status {status})")
+            return t_e, x_e, [None] * len(side_refs), ns, nf
+
+        return self._fly(integrate)
