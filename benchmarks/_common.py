@@ -137,8 +137,8 @@ def finish(name, env, figures, width=72):
     """Print the closing rows (library unchanged?, load at end) and the one-line JSON summary
     ``BENCH_SUMMARY {...}`` with ``figures`` (a JSON-serialisable dict of figures and ratios)."""
     end_digest = source_digest()
-    changed = end_digest != env["library"]
-    row("library at end", "CHANGED during the run: " + end_digest if changed else "unchanged", width)
+    changed = end_digest.split("sources sha256 ")[-1] != env["library"].split("sources sha256 ")[-1]
+    row("library sources at end", "CHANGED during the run: " + end_digest if changed else "unchanged", width)
     row("load average at end (1 / 5 / 15 min)", load(), width)
     summary = dict(benchmark=name, **figures, environment=dict(env, load_end=list(os.getloadavg()),
                                                                 library_changed=changed))
