@@ -267,10 +267,11 @@ def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
         secs = time.perf_counter() - start
         row(f"a. solve_ivp {method} + numba RHS: chosen rtol {rtol:.2g} atol {atol:.2g}: |dr| [m]; nfev; s",
             f"{err:.3e}; {run['nfev']}; {secs:.2f}")
-        if best is None or (err <= jax_error) > (best[2] <= jax_error) or (
-                (err <= jax_error) == (best[2] <= jax_error) and secs < best[4]):
-            best = (method, rtol, err, atol, secs, run)
-    method, rtol, err, atol, _, run = best
+        # the faster of those within the target; the more accurate when neither is
+        key = (0, secs) if err <= jax_error else (1, err)
+        if best is None or key < best[0]:
+            best = (key, method, rtol, err, atol, run)
+    _, method, rtol, err, atol, run = best
     row("   nominal at the timed setting: max |dt_event| vs JAX run [s]",
         f"{event_dt(run['event_time'], jax_times, names):.2e}")
     times, worst_dt, worst_da = [], 0.0, 0.0
