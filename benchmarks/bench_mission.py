@@ -274,12 +274,14 @@ def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
     _, method, rtol, err, atol, run = best
     row("   nominal at the timed setting: max |dt_event| vs JAX run [s]",
         f"{event_dt(run['event_time'], jax_times, names):.2e}")
-    times, worst_dt, worst_da = [], 0.0, 0.0
+    times, worst_dt, worst_da, paths_differ = [], 0.0, 0.0, 0
     for i in range(n_loop):
         m = _fourstage.Mission(DECK, kt[i], ki[i])
         start = time.perf_counter()
         r = m.run_scipy(method, rtol, atol)
         times.append(time.perf_counter() - start)
+        jax_fired = {name for k, name in enumerate(names) if np.isfinite(batch.event_time[i][k])}
+        paths_differ += set(r["event_time"]) != jax_fired
         worst_dt = max(worst_dt, event_dt(r["event_time"], np.asarray(batch.event_time[i]), names))
         worst_da = max(worst_da, abs(semi_major_axis(r["x"][:3], r["x"][3:6])
                                      - semi_major_axis(batch.y_final.r[i], batch.y_final.v[i])))
@@ -287,9 +289,11 @@ def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
     row(f"   timed {method} rtol {rtol:.2g}, {n_loop} dispersed: median / max [s]",
         f"{statistics.median(times):.3f} / {max(times):.3f}")
     row("   vs the JAX batch: max |dt_event| [s]; max |da_final| [m]", f"{worst_dt:.2e}; {worst_da:.3e}")
+    row("   samples whose fired events (incl. R1, S1) differ from the JAX batch's", f"{paths_differ} / {n_loop}")
     row("   trajectories per second: 1 / median; n / total", f"{loop_rate:,.2f}; {loop_total_rate:,.2f}")
     fig["scipy_numba"] = dict(method=method, rtol=rtol, atol=atol, nominal_error_m=err, rate_median=loop_rate,
-                              rate_total=loop_total_rate, max_dt_event_s=worst_dt, max_da_m=worst_da, runs=n_loop)
+                              rate_total=loop_total_rate, max_dt_event_s=worst_dt, max_da_m=worst_da, runs=n_loop,
+                              event_paths_differ=paths_differ)
 
     # b. numba DP5
     rtol_b, atol_b, err_b, run_b, _ = calibrate(lambda rt, at: twin.run_dp5(rt, at), jax_error, x_ref)
@@ -329,7 +333,7 @@ def main():
     """Run the four sections and print the report."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batch", type=int, default=1000, help="dispersed missions in the vmap batch")
-    parser.add_argument("--baseline-runs", type=int, default=10, help="dispersed missions flown by solve_ivp")
+    parser.add_argument("--baseline-runs", "--scipy-runs", type=int, default=10, help="dispersed missions flown by solve_ivp")
     parser.add_argument("--dp5-runs", type=int, default=200, help="dispersed missions flown by the numba DP5")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls behind the single-mission median")
     parser.add_argument("--batch-repeats", type=int, default=1,
