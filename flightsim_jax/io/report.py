@@ -1,7 +1,9 @@
 """Output processing: the event table, CSV logs, JSON summary and figures of a mission run.
 
 Everything here works on NumPy copies of a :class:`MissionResult` (one trajectory, not a batch).
-Units in files: SI, angles in degrees, altitudes in km where the column name says so.
+Units in files: SI, angles in degrees, altitudes in km where the column name says so. Apsis altitudes
+(``apoapsis_altitude``, ``periapsis_altitude``, ``h_a``/``h_p``) are apsis radii less the Earth model's
+``reference_radius()`` (the WGS-84 equatorial radius), not geodetic heights.
 """
 
 import csv
@@ -57,6 +59,7 @@ def format_event_table(program, result) -> str:
                      + orbit)
     status = int(np.asarray(result.status))
     lines.append(f"status: {STATUS[status]}")
+    lines.append("h_a, h_p: apsis radii less the Earth model's reference radius (the equatorial radius for WGS-84)")
     return "\n".join(lines)
 
 
@@ -116,6 +119,7 @@ def summary(program, result) -> dict:
                     "elements_minus": {k: r["minus"][k] for k in _ELEMENTS},
                     "mass_minus_kg": r["minus"]["mass"], "mass_plus_kg": r["plus"]["mass"]} for r in rows],
         "not_fired": [n for n, f in zip(program.layout.event_names, np.asarray(res.fired)) if not f],
+        "apsis_altitude_reference_radius_m": float(program.models.earth.reference_radius()),
     }
 
 
