@@ -5,12 +5,42 @@ leaves are tracers and the checks are skipped, since the values were checked whe
 Messages name the field and say what was expected, so deck errors can prefix the deck path.
 """
 
+import difflib
+
 import numpy as np
 import jax
 
 
 class InputError(ValueError):
-    """Bad model or deck input. The message names the offending field."""
+    """Bad model or deck input. The message names the offending field.
+
+    ``field`` is the name of that field as the raiser knew it (``"RocketEngine.isp_vac"``, a deck path) and
+    ``problem`` the rest of the message (``"must be > 0 (got -302.0)"``), so that input processing can restate
+    a model's complaint under the deck path the value came from.
+    """
+
+    def __init__(self, message: str, *, field: str | None = None, problem: str | None = None):
+        super().__init__(message)
+        self.field = field
+        self.problem = problem
+
+
+def fail(field: str, problem: str):
+    """Raise the :class:`InputError` ``"<field> <problem>"`` (the one way the checks below complain)."""
+    raise InputError(f"{field} {problem}", field=field, problem=problem)
+
+
+def deck_error(path: str, problem: str) -> InputError:
+    """The :class:`InputError` ``"<path>: <problem>"`` for a deck field (raise it)."""
+    return InputError(f"{path}: {problem}", field=path, problem=problem)
+
+
+def did_you_mean(name, candidates) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``candidates`` to ``name`` (``difflib``), else ``""``."""
+    if not isinstance(name, str):
+        return ""
+    close = difflib.get_close_matches(name, [str(c) for c in candidates], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def is_concrete(x) -> bool:
@@ -25,7 +55,7 @@ def _value(x):
 def check_finite(field: str, x) -> None:
     v = _value(x)
     if v is not None and v.dtype.kind in "fc" and not np.all(np.isfinite(v)):
-        raise InputError(f"{field} must be finite (got {v.tolist()})")
+        fail(field, f"must be finite (got {v.tolist()})")
 
 
 def check_positive(field: str, x, *, allow_zero: bool = False) -> None:
@@ -37,7 +67,7 @@ def check_positive(field: str, x, *, allow_zero: bool = False) -> None:
     bad = v < 0 if allow_zero else v <= 0
     if np.any(bad):
         op = ">= 0" if allow_zero else "> 0"
-        raise InputError(f"{field} must be {op} (got {v.tolist()})")
+        fail(field, f"must be {op} (got {v.tolist()})")
 
 
 def check_shape(field: str, x, shape: tuple) -> None:
@@ -46,13 +76,20 @@ def check_shape(field: str, x, shape: tuple) -> None:
     ok = len(s) == len(shape) and all(e == -1 or e == a for e, a in zip(shape, s))
     if not ok:
         want = "(" + ", ".join("n" if e == -1 else str(e) for e in shape) + ("," if len(shape) == 1 else "") + ")"
-        raise InputError(f"{field} must have shape {want} (got {s})")
+        fail(field, f"must have shape {want} (got {s})")
 
 
 def check_scalars(model, *names: str) -> None:
     """Raise unless each named field of ``model`` is a scalar (shape ``()``)."""
     for name in names:
         check_shape(f"{type(model).__name__}.{name}", getattr(model, name), ())
+
+
+def check_index(field: str, i, n: int) -> None:
+    """Raise unless ``i`` is an index into ``n`` items: ``0 <= i < n``."""
+    v = _value(i)
+    if v is not None and not np.all((v >= 0) & (v < n)):
+        fail(field, f"must be an index 0 ... {n - 1} (got {v.tolist()})")
 
 
 def check_increasing(field: str, x) -> None:
@@ -62,14 +99,11 @@ def check_increasing(field: str, x) -> None:
         return
     check_finite(field, v)
     if v.ndim != 1 or v.size < 2:
-        raise InputError(f"{field} must be a 1-D table of at least 2 breakpoints (got shape {v.shape})")
+        fail(field, f"must be a 1-D table of at least 2 breakpoints (got shape {v.shape})")
     d = np.diff(v)
     if np.any(d <= 0):
         i = int(np.argmax(d <= 0))
-        raise InputError(
-            f"{field} breakpoints must be strictly increasing; element {i + 1} ({v[i + 1]}) "
-            f"does not exceed element {i} ({v[i]})"
-        )
+        fail(field, f"must be strictly increasing; element {i + 1} ({v[i + 1]}) does not exceed element {i} ({v[i]})")
 
 
 def check_unit_quaternion(field: str, q, tol: float = 1e-6) -> None:
@@ -81,4 +115,4 @@ def check_unit_quaternion(field: str, q, tol: float = 1e-6) -> None:
     check_finite(field, v)
     n = float(np.linalg.norm(v))
     if abs(n - 1.0) > tol:
-        raise InputError(f"{field} must be a unit quaternion (|q| = 1 within {tol}); got |q| = {n:.9g}")
+        fail(field, f"must be a unit quaternion (|q| = 1 within {tol}); got |q| = {n:.9g}")

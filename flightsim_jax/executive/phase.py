@@ -5,6 +5,7 @@ zero (root-found by bisection on the step's dense output for an exact event time
 requested outputs on a time grid.
 """
 
+import difflib
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -95,10 +96,16 @@ def available_quantities(models: Models, y0: State) -> set:
 
 
 def check_quantity(field: str, name: str, available: set) -> None:
-    if name not in available:
-        close = sorted(a for a in available if name.split(".")[-1] in a)[:5]
-        hint = f"; similar: {close}" if close else ""
-        raise InputError(f"{field}: unknown quantity {name!r}{hint}")
+    """Raise :class:`InputError` naming ``field`` unless ``name`` is one of the ``available`` quantities; the
+    message suggests the nearest names (``difflib``), or those containing the last part of ``name``."""
+    if isinstance(name, str) and name in available:
+        return
+    if not isinstance(name, str):
+        raise InputError(f"{field}: expected a quantity name, got {name!r}", field=field)
+    close = difflib.get_close_matches(name, sorted(available), n=3)
+    close = close or sorted(a for a in available if name.split(".")[-1] in a)[:3]
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise InputError(f"{field}: unknown quantity {name!r}{hint}", field=field)
 
 
 def _vector_field(t, y, models):

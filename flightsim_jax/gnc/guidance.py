@@ -27,7 +27,7 @@ from typing import final
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._checks import check_positive, check_unit_quaternion
+from .._checks import check_positive, check_scalars, check_unit_quaternion
 from .._math.interp import Table1D
 from .._math.quaternion import quat_from_euler321, quat_multiply, rotate_inverse, safe_norm, safe_unit
 from ..environment.earth import q_ecef_ned, q_eci_ecef
@@ -343,6 +343,7 @@ class VelocityRequired(AbstractGuidance):
     throttle: jnp.ndarray = _param(1.0)  # [-]
 
     def __check_init__(self):
+        check_scalars(self, "target_radius", "thrust", "radial_time_constant", "v_go_cutoff", "throttle")
         check_positive("VelocityRequired.target_radius", self.target_radius)
         check_positive("VelocityRequired.thrust", self.thrust)
         check_positive("VelocityRequired.radial_time_constant", self.radial_time_constant)

@@ -7,13 +7,14 @@ of which events set which leaves, so that ``params = where(mask[k], table[k], pa
 """
 
 import dataclasses
+import numbers
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError
+from .._checks import InputError, deck_error, did_you_mean
 from .._math.interp import Table1D
 from .._math.quaternion import quat_multiply
 from ..dynamics.state import initial_state
@@ -35,6 +36,154 @@ time; an attitude reference ``q_eci_ref = "event_attitude"`` takes the acting at
 ``"event_velocity"`` the velocity frame at t⁻ (body x along the inertial velocity, z toward the Earth);
 ``"launch"`` (the default) is the launch-site NED frame at the initial epoch."""
 DELTA_V_FRAMES = ("vnb", "eci")
+INITIAL = {"latitude_deg": "latitude", "longitude_deg": "number", "altitude_m": "number", "mass_kg": "positive",
+           "velocity_ned": 3, "speed": "non-negative", "flight_path_angle_deg": "number", "heading_deg": "number",
+           "euler_deg": 3, "body_rates_deg_s": 3, "body_rates_relative_to": ("earth", "eci"), "t0": "number"}
+"""The ``[initial]`` keys (:func:`flightsim_jax.dynamics.state.initial_state`'s keywords, and ``t0`` [s]) and what
+each must be: a number (finite; "latitude": within [-90, 90] deg), a vector of that many numbers, or one of the
+names given."""
+INITIAL_REQUIRED = ("latitude_deg", "longitude_deg", "altitude_m")
+INITIAL_SPEED = ("speed", "flight_path_angle_deg", "heading_deg")
+
+
+# --- the checks of plain values (one place: every message is "<deck path>: expected ..., got ...") -------
+
+
+def _is_number(x):
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def _number(path, value, *, minimum=None, exclusive=False, integer=False):
+    """A finite number (an integer with ``integer``), ``> minimum`` (``exclusive``) or ``>= minimum``."""
+    what = "an integer" if integer else "a finite number"
+    if minimum is not None:
+        what = f"{'an integer' if integer else 'a number'} {'>' if exclusive else '>='} {minimum:g}"
+    ok = _is_number(value) and np.isfinite(value) and (not integer or float(value) == round(float(value)))
+    if ok and minimum is not None:
+        ok = value > minimum if exclusive else value >= minimum
+    if not ok:
+        raise deck_error(path, f"expected {what}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _string(path, value, choices=None, what="a string"):
+    """A string, one of ``choices`` if given (the nearest suggested)."""
+    if not isinstance(value, str):
+        raise deck_error(path, f"expected {what}, got {value!r}")
+    if choices is not None and value not in choices:
+        raise deck_error(path, f"unknown {what} {value!r} (expected one of {list(choices)}){did_you_mean(value, choices)}")
+    return value
+
+
+def _numbers(path, value, shape=None):
+    """A number or a (nested, rectangular) array of finite numbers -> float ndarray, of ``shape`` if given."""
+
+    def numeric(x):
+        if isinstance(x, (list, tuple)):
+            return all(numeric(e) for e in x)
+        return _is_number(x) or (isinstance(x, (np.ndarray, jax.Array)) and x.dtype.kind in "iuf")
+
+    if not numeric(value):
+        raise deck_error(path, f"expected a number or an array of numbers, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except ValueError:
+        raise deck_error(path, f"expected a rectangular array of numbers, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise deck_error(path, f"expected finite numbers, got {value!r}")
+    if shape is not None and arr.shape != shape:
+        raise deck_error(path, f"expected shape {shape}, got {arr.shape} ({value!r})")
+    return arr
+
+
+def _table1d(path, value):
+    """``{breakpoints = [...], values = [...]}`` -> :class:`Table1D` (breakpoints strictly increasing)."""
+    if not isinstance(value, dict):
+        raise deck_error(path, f"expected a table {{breakpoints = [...], values = [...]}}, got {value!r}")
+    for key in value:
+        if key not in ("breakpoints", "values"):
+            raise deck_error(f"{path}.{key}", f"unknown key (a table has breakpoints, values)"
+                             f"{did_you_mean(key, ('breakpoints', 'values'))}")
+    for key in ("breakpoints", "values"):
+        if key not in value:
+            raise deck_error(f"{path}.{key}", "missing")
+    return Table1D(_numbers(f"{path}.breakpoints", value["breakpoints"]), _numbers(f"{path}.values", value["values"]),
+                   name=path)
+
+
+def _check_plain_fields(spec, names):
+    """Every field that needs no model to check, checked first (cheap, before any model is built or traced):
+    the mission's metadata, the initial conditions, each event's plain fields and criteria, the solver
+    settings and the output request."""
+    _string("mission.name", spec.name)
+    _string("mission.description", spec.description)
+    _check_initial(spec.initial)
+    for k, e in enumerate(spec.events):
+        path = f"events[{k}] ({e.name})"
+        _string(f"{path}.description", e.description)
+        if not isinstance(e.jettison, (bool, np.bool_)):
+            raise deck_error(f"{path}.jettison", f"expected true or false, got {e.jettison!r}")
+        _number(f"{path}.delta_mass", e.delta_mass, minimum=0.0)
+        _numbers(f"{path}.delta_v", e.delta_v, shape=(3,))
+        _string(f"{path}.delta_v_frame", e.delta_v_frame, DELTA_V_FRAMES, "delta_v frame")
+        if k > 0 and not e.criteria:
+            raise deck_error(f"{path}.criteria", "missing (an event after the first needs at least one criterion)")
+        for j, c in enumerate(e.criteria):
+            cpath = f"{path}.criteria[{j}]"
+            _string(f"{cpath}.quantity", c.quantity, what="a quantity name")
+            _number(f"{cpath}.target", c.target)
+            _string(f"{cpath}.direction", c.direction, DIRECTIONS, "direction")
+            _number(f"{cpath}.scale", c.scale, minimum=0.0, exclusive=True)
+            if c.since is not None:
+                _string(f"{cpath}.since", c.since, names, "event name")
+    s = spec.solver
+    _string("solver.solver", s.solver, sorted(SOLVERS), "solver")
+    _number("solver.rtol", s.rtol, minimum=0.0, exclusive=True)
+    _number("solver.atol", s.atol, minimum=0.0, exclusive=True)
+    _number("solver.max_steps", s.max_steps, minimum=0, exclusive=True, integer=True)
+    t0 = float(spec.initial.get("t0", 0.0))
+    _number("solver.t_max", s.t_max, minimum=t0, exclusive=True)
+    if s.min_altitude is not None:
+        _number("solver.min_altitude", s.min_altitude)
+    if s.fixed_step is not None:
+        _number("solver.fixed_step", s.fixed_step, minimum=0.0, exclusive=True)
+    _number("output.dt", spec.output.dt, minimum=0.0)
+    if not isinstance(spec.output.quantities, (list, tuple)):
+        raise deck_error("output.quantities", f"expected an array of quantity names, got {spec.output.quantities!r}")
+    for i, q in enumerate(spec.output.quantities):
+        _string(f"output.quantities[{i}]", q, what="a quantity name")
+
+
+def _check_initial(ini):
+    """``[initial]``: known keys (see :data:`INITIAL`), each of its kind; position and velocity given."""
+    if not isinstance(ini, dict):
+        raise deck_error("initial", f"expected a table, got {ini!r}")
+    for key, value in ini.items():
+        kind = INITIAL.get(key)
+        path = f"initial.{key}"
+        if kind is None:
+            raise deck_error(path, f"unknown key (allowed: {sorted(INITIAL)}){did_you_mean(key, INITIAL)}")
+        if isinstance(kind, int):
+            _numbers(path, value, shape=(kind,))
+        elif isinstance(kind, tuple):
+            _string(path, value, kind, "frame")
+        elif kind == "latitude":
+            if not (-90.0 <= _number(path, value) <= 90.0):
+                raise deck_error(path, f"expected a latitude within [-90, 90] deg, got {value!r}")
+        else:
+            _number(path, value, **{"number": {}, "positive": dict(minimum=0.0, exclusive=True),
+                                    "non-negative": dict(minimum=0.0)}[kind])
+    for key in INITIAL_REQUIRED:
+        if key not in ini:
+            raise deck_error(f"initial.{key}", "missing")
+    by_speed = [k for k in INITIAL_SPEED if k in ini]
+    if "velocity_ned" in ini and by_speed:
+        raise deck_error(f"initial.{by_speed[0]}", "give velocity_ned, or speed, flight_path_angle_deg and "
+                         "heading_deg; not both")
+    if "velocity_ned" not in ini and len(by_speed) < len(INITIAL_SPEED):
+        missing = "velocity_ned" if not by_speed else next(k for k in INITIAL_SPEED if k not in ini)
+        raise deck_error(f"initial.{missing}", "missing (give velocity_ned, or all of speed, flight_path_angle_deg "
+                         "and heading_deg)")
 
 
 # --- parameters ----------------------------------------------------------------------------------
@@ -52,81 +201,101 @@ def _default(f):
     return f.default if f.default is not dataclasses.MISSING else f.default_factory()
 
 
-def _convert(path, cls, name, value, tables):
-    """Deck value -> model field value (``_deg`` handled by the caller)."""
+def _is_table_field(f):
+    return isinstance(f.type, type) and issubclass(f.type, Table1D)
+
+
+def _convert(path, cls, name, value, tables, degrees=False):
+    """Deck value -> model field value: a table field takes a table name or an inline table; any other field a
+    number or array of numbers (of the default's shape and integer kind, where the field has a default),
+    converted from degrees with ``degrees``."""
     f = _fields(cls)[name]
-    if isinstance(value, str):
-        if value not in tables:
-            raise InputError(f"{path}: table {value!r} is not defined in [tables] (have {sorted(tables)})")
-        return tables[value]
-    if isinstance(value, dict) and set(value) == {"breakpoints", "values"}:
-        return Table1D(value["breakpoints"], value["values"], name=path)
-    if isinstance(value, Table1D):
-        return value
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: expected a number or array, got {value!r}") from None
+    if _is_table_field(f):
+        if isinstance(value, Table1D):
+            return value
+        if isinstance(value, str):
+            if value not in tables:
+                raise deck_error(path, f"no table {value!r} in [tables] (tables: {sorted(tables)}; so tables.{value} "
+                                 f"is not defined){did_you_mean(value, tables)}")
+            return tables[value]
+        if isinstance(value, dict) and not degrees:
+            return _table1d(path, value)
+        raise deck_error(path, f"expected a table name or {{breakpoints = [...], values = [...]}}, got {value!r}")
+    arr = _numbers(path, value)
+    if degrees:
+        arr = np.deg2rad(arr)
     if _has_default(f):
         default = np.asarray(_default(f))
-        if isinstance(_default(f), Table1D):
-            raise InputError(f"{path}: expected a table name or {{breakpoints, values}}, got {value!r}")
         if arr.shape != default.shape:
-            raise InputError(f"{path}: expected shape {default.shape}, got {arr.shape}")
+            raise deck_error(path, f"expected shape {default.shape}, got {arr.shape} ({value!r})")
         if default.dtype.kind in "iu":
             if not np.all(arr == np.round(arr)):
-                raise InputError(f"{path}: expected an integer, got {value!r}")
+                raise deck_error(path, f"expected an integer, got {value!r}")
             return jnp.asarray(arr.astype(default.dtype))
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{path}: must be finite, got {value!r}")
     return jnp.asarray(arr)
 
 
-def _normalise_params(path, cls, params, tables, launch_frame):
-    """Deck parameters -> field values; returns (values, {field: FROM_EVENT code})."""
+def _deck_field(cls, key):
+    """The model field a deck key sets, and whether it is given in degrees (``<field>_deg``)."""
+    fields = _fields(cls)
+    if key.endswith(ANGLE_SUFFIX) and key not in fields and key[: -len(ANGLE_SUFFIX)] in fields:
+        return key[: -len(ANGLE_SUFFIX)], True
+    return key, False
+
+
+def _normalise_params(path, cls, params, tables, launch_frame, in_force=""):
+    """Deck parameters -> field values; returns (values, {field: FROM_EVENT code}). ``in_force`` says where the
+    model came from, for the message about a parameter it does not have."""
     fields = _fields(cls)
     out, captured = {}, {}
     for key, value in params.items():
         if key == "q_eci_ref" and isinstance(value, str) and "q_eci_ref" in fields:
-            if value == "launch":
-                out[key] = launch_frame
-            elif value in ("event_attitude", "event_velocity"):
-                out[key] = launch_frame  # placeholder, replaced at the event
+            _string(f"{path}.q_eci_ref", value, ("launch", "event_attitude", "event_velocity"), "attitude reference")
+            out[key] = launch_frame  # "event_*": a placeholder, replaced at the event
+            if value != "launch":
                 captured[key] = FROM_EVENT[value]
-            else:
-                raise InputError(f"{path}.q_eci_ref: expected 'launch', 'event_attitude' or 'event_velocity', "
-                                 f"or a quaternion; got {value!r}")
             continue
-        name = key
-        if key.endswith(ANGLE_SUFFIX) and key not in fields and key[: -len(ANGLE_SUFFIX)] in fields:
-            name = key[: -len(ANGLE_SUFFIX)]
-            value = np.deg2rad(np.asarray(value, dtype=float))
+        name, degrees = _deck_field(cls, key)
         if name not in fields or fields[name].metadata.get("static", False):
             allowed = sorted(n for n, f in fields.items() if not f.metadata.get("static", False))
-            raise InputError(f"{path}.{key}: unknown parameter of {cls.__name__} (parameters: {allowed})")
+            raise deck_error(f"{path}.{key}", f"unknown parameter of {cls.__name__}{in_force} (parameters: {allowed})"
+                             f"{did_you_mean(key, allowed)}")
         if name in out:
-            raise InputError(f"{path}.{key}: given twice")
-        out[name] = _convert(f"{path}.{key}", cls, name, value, tables)
+            raise deck_error(f"{path}.{key}", "given twice")
+        out[name] = _convert(f"{path}.{key}", cls, name, value, tables, degrees)
     if "q_eci_ref" in fields and "q_eci_ref" not in out:
         out["q_eci_ref"] = launch_frame
     return out, captured
 
 
-def _instantiate(path, cls, params):
+def _instantiate(path, cls, params, given={}):  # noqa: B006 - read only
+    """``cls(**params)``, complete; a complaint of the model's own checks about one of its fields is restated
+    under the deck path of the key that set it, where ``given`` (this input's deck keys) holds it."""
     missing = [n for n, f in _fields(cls).items() if n not in params and not _has_default(f)]
     if missing:
-        raise InputError(f"{path}: model {cls.__name__} needs parameter(s) {missing}")
+        raise deck_error(f"{path}.{missing[0]}", f"missing (model {cls.__name__} needs {missing})")
     try:
         return cls(**params)
     except InputError as e:
-        raise InputError(f"{path}: {e}") from None
+        prefix = f"{cls.__name__}."
+        if e.field and e.field.startswith(prefix) and e.problem:
+            name, _, part = e.field[len(prefix):].partition(".")
+            keys = {_deck_field(cls, key)[0]: key for key in given}
+            if name in keys:
+                value = given[keys[name]]
+                named_table = isinstance(value, str) and _is_table_field(_fields(cls)[name])
+                where = f" (in tables.{value}{'.' + part if part else ''})" if named_table else ""
+                raise deck_error(f"{path}.{keys[name]}", e.problem + where) from None
+        raise deck_error(path, str(e)) from None
 
 
 def _model_class(path, slot, name):
     if slot not in MODELS:
-        raise InputError(f"{path}: unknown slot {slot!r} (slots: {list(SLOTS)})")
+        raise deck_error(path, f"unknown slot {slot!r} (slots: {list(SLOTS)}){did_you_mean(slot, SLOTS)}")
+    _string(f"{path}.model", name, what="a model name")
     if name not in MODELS[slot]:
-        raise InputError(f"{path}.model: unknown {slot} model {name!r} (models: {sorted(MODELS[slot])})")
+        raise deck_error(f"{path}.model", f"unknown {slot} model {name!r} (models: {sorted(MODELS[slot])})"
+                         f"{did_you_mean(name, MODELS[slot])}")
     return MODELS[slot][name]
 
 
@@ -148,13 +317,15 @@ def _leaf_flags(model, fields_set):
 def build_mission(spec: MissionSpec) -> Program:
     """Validate ``spec`` and compress it into a :class:`Program`. Raises :class:`InputError`.
 
-    The seed's input processing, in order: the event sequence and its classes; shared tables; each event's
+    The seed's input processing, in order: the event sequence and its classes; the fields that need no model
+    (initial conditions, criteria, jumps, solver and output settings); shared tables; each event's
     model selections and parameters per slot; the data region (tables stacked over events with masks);
     the initial state; the criteria; the state jumps; the solver settings and the output grid.
     """
     events = list(spec.events)
     structure = _event_sequence(events)
     names = [e.name for e in events]
+    _check_plain_fields(spec, names)
     tables = _shared_tables(spec)
     launch_frame = _launch_frame(spec, events)
     selection = _model_selection(events, tables, launch_frame)
@@ -173,30 +344,25 @@ def build_mission(spec: MissionSpec) -> Program:
 def _event_sequence(events):
     """Names, classes and the sequencing structure of the events (DESIGN 4.2)."""
     if not events:
-        raise InputError("events: a mission needs at least one event")
+        raise deck_error("events", "missing (a mission needs at least one event)")
     names = [e.name for e in events]
     for i, e in enumerate(events):
         if not isinstance(e.name, str) or not e.name:
-            raise InputError(f"events[{i}].name: must be a non-empty string")
+            raise deck_error(f"events[{i}].name", f"expected a non-empty string, got {e.name!r}")
         if names.count(e.name) > 1:
-            raise InputError(f"events[{i}].name: duplicate event name {e.name!r}")
-        if e.event_class not in EVENT_CLASSES:
-            raise InputError(f"events[{i}] ({e.name}).class: unknown event class {e.event_class!r} "
-                             f"(classes: {list(EVENT_CLASSES)})")
+            raise deck_error(f"events[{i}].name", f"duplicate event name {e.name!r}")
+        _string(f"events[{i}] ({e.name}).class", e.event_class, EVENT_CLASSES, "event class")
     try:
         return seq.event_structure([e.event_class for e in events], names=names)
     except ValueError as err:
-        raise InputError(f"events: {err}") from None
+        raise deck_error("events", str(err)) from None
 
 
 def _shared_tables(spec):
     """``[tables.NAME]`` -> :class:`Table1D` (checked: monotonic breakpoints, matching lengths)."""
-    tables = {}
-    for tname, t in spec.tables.items():
-        if not isinstance(t, dict) or set(t) != {"breakpoints", "values"}:
-            raise InputError(f"tables.{tname}: expected breakpoints = [...] and values = [...]")
-        tables[tname] = Table1D(t["breakpoints"], t["values"], name=f"tables.{tname}")
-    return tables
+    if not isinstance(spec.tables, dict):
+        raise deck_error("tables", f"expected a table of [tables.NAME] entries, got {spec.tables!r}")
+    return {tname: _table1d(f"tables.{tname}", t) for tname, t in spec.tables.items()}
 
 
 @dataclasses.dataclass
@@ -213,14 +379,13 @@ def _model_selection(events, tables, launch_frame) -> _Selection:
     """Each event's model selections and parameters, checked: known slots, models and parameters; a model is
     complete (every required parameter given) when it is selected; fixed slots keep their model."""
     current = dict(DEFAULTS)
+    origin = {s: f"the default, as events[0] ({events[0].name}).{s}.model is not given" for s in SLOTS}
     sel = _Selection({s: [DEFAULTS[s]] for s in SLOTS}, [], [], {})
     cumulative = {}  # (slot, model) -> params so far, in input order
     for k, e in enumerate(events):
         selects, given = {}, {}
         for slot, inp in e.inputs.items():
             path = f"events[{k}] ({e.name}).{slot}"
-            if slot not in MODELS:
-                raise InputError(f"events[{k}] ({e.name}): unknown slot {slot!r} (slots: {list(SLOTS)})")
             name = inp.model if inp.model is not None else current[slot]
             cls = _model_class(path, slot, name)
             if inp.model is not None:
@@ -228,15 +393,18 @@ def _model_selection(events, tables, launch_frame) -> _Selection:
                     raise InputError(f"{path}.model: the {slot} model cannot change after the first event")
                 selects[slot] = name
                 current[slot] = name
+                origin[slot] = f"selected at {path}.model"
                 if k == 0:
                     sel.candidates[slot] = [name]
                 elif name not in sel.candidates[slot]:
                     sel.candidates[slot].append(name)
-            params, captured = _normalise_params(path, cls, inp.params, tables, launch_frame)
+            in_force = f" (the model in force: {origin[slot]}; none given at {path}.model)" if inp.model is None else ""
+            params, captured = _normalise_params(path, cls, inp.params, tables, launch_frame, in_force)
             cumulative.setdefault((slot, name), {}).update(params)
             given[(slot, name)] = (params, captured)
+            if inp.model is not None or inp.params:  # complete and valid when selected; valid where changed
+                _instantiate(path, cls, cumulative[(slot, name)], inp.params)
             if inp.model is not None:
-                _instantiate(path, cls, cumulative[(slot, name)])  # complete and valid when selected
                 sel.first_complete.setdefault((slot, name), dict(cumulative[(slot, name)]))
         sel.selects.append(selects)
         sel.given.append(given)
@@ -306,17 +474,8 @@ def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_run
 
 
 def _output_grid(spec, t0):
-    """Solver settings checked, and the output grid [s] (``output.dt = 0``: none)."""
-    s = spec.solver
-    if not (s.rtol > 0 and s.atol > 0 and s.max_steps > 0 and s.t_max > t0):
-        raise InputError("solver: rtol, atol, max_steps must be > 0 and t_max > initial t0")
-    if s.fixed_step is not None and not (np.isfinite(s.fixed_step) and s.fixed_step > 0):
-        raise InputError(f"solver.fixed_step: must be a step > 0 s, or left out for adaptive steps (got {s.fixed_step!r})")
-    if s.solver not in SOLVERS:
-        raise InputError(f"solver.solver: unknown solver {s.solver!r} (solvers: {sorted(SOLVERS)})")
-    if spec.output.dt < 0:
-        raise InputError("output.dt: must be >= 0 (0 saves no time history)")
-    return np.arange(t0, s.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
+    """The output grid [s] (``output.dt = 0``: none); the settings were checked by :func:`_check_plain_fields`."""
+    return np.arange(t0, spec.solver.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
 
 
 def _launch_frame(spec, events):
@@ -324,12 +483,10 @@ def _launch_frame(spec, events):
     ini = spec.initial
     earth_in = events[0].inputs.get("earth")
     name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
-    cls = _model_class(f"events[0] ({events[0].name}).earth", "earth", name)
-    params = {} if earth_in is None else dict(earth_in.params)
-    earth_model = _instantiate("events[0].earth", cls, {k: jnp.asarray(v, dtype=float) for k, v in params.items()})
-    for key in ("latitude_deg", "longitude_deg"):
-        if key not in ini:
-            raise InputError(f"initial.{key}: missing")
+    path = f"events[0] ({events[0].name}).earth"
+    cls = _model_class(path, "earth", name)
+    given = {} if earth_in is None else earth_in.params
+    earth_model = _instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given)
     lat, lon = (np.deg2rad(float(ini[k])) for k in ("latitude_deg", "longitude_deg"))
     return quat_multiply(q_eci_ecef(earth_model, float(ini.get("t0", 0.0))), q_ecef_ned(lat, lon))
 
@@ -343,34 +500,21 @@ def _initial_state(spec, models0):
     if "mass_kg" not in kwargs:
         liftoff = getattr(models0.mass, "liftoff_mass", None)
         if liftoff is None:
-            raise InputError("initial.mass_kg: required (the mass model gives no liftoff mass)")
+            raise deck_error("initial.mass_kg", f"missing (the mass model {type(models0.mass).__name__} gives no "
+                             "liftoff mass)")
         kwargs["mass_kg"] = float(liftoff())
     kwargs.setdefault("extras", {})[ANGULAR_RATE_EXTRA] = 0.0
-    try:
-        return initial_state(models0.earth, t0=float(spec.initial.get("t0", 0.0)), **kwargs)
-    except TypeError as err:
-        raise InputError(f"initial: {err}") from None
+    return initial_state(models0.earth, t0=float(spec.initial.get("t0", 0.0)), **kwargs)
 
 
 def _criteria_layout(spec, events, names, models0, y0, candidates):
-    """Every criterion checked (a known quantity, direction, reference event; finite target, positive scale)
-    and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
-    available = available_quantities(models0, y0)
+    """Every criterion's quantity checked against the quantities the models provide (the rest of each
+    criterion was checked by :func:`_check_plain_fields`) and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
+    available = _available_quantities(models0, y0)
     ev, qty, direc, since, targets, scales = [], [], [], [], [], []
     for k, e in enumerate(events):
-        if k > 0 and not e.criteria:
-            raise InputError(f"events[{k}] ({e.name}).criteria: an event after the first needs at least one criterion")
         for j, c in enumerate(e.criteria):
-            path = f"events[{k}] ({e.name}).criteria[{j}]"
-            check_quantity(f"{path}.quantity", c.quantity, available)
-            if c.direction not in DIRECTIONS:
-                raise InputError(f"{path}.direction: must be one of {DIRECTIONS} (got {c.direction!r})")
-            if c.since is not None and c.since not in names:
-                raise InputError(f"{path}.since: no event named {c.since!r} (events: {names})")
-            if not np.isfinite(c.target):
-                raise InputError(f"{path}.target: must be finite")
-            if not c.scale > 0:
-                raise InputError(f"{path}.scale: must be > 0 (got {c.scale})")
+            check_quantity(f"events[{k}] ({e.name}).criteria[{j}].quantity", c.quantity, available)
             ev.append(k)
             qty.append(c.quantity)
             direc.append(c.direction)
@@ -390,9 +534,26 @@ def _criteria_layout(spec, events, names, models0, y0, candidates):
     return layout, jnp.asarray(targets, dtype=float), jnp.asarray(scales, dtype=float)
 
 
+_AVAILABLE = {}
+
+
+def _available_quantities(models0, y0):
+    """:func:`available_quantities`, remembered by the models' and state's structure and leaf shapes (all the
+    abstract trace it runs depends on), so that building many variants of a deck traces the vector field once."""
+    leaves, treedef = jax.tree.flatten((models0, y0))
+    key = (treedef, tuple((np.shape(x), jnp.result_type(x).name) for x in leaves))
+    try:
+        hash(key)
+    except TypeError:  # a static field that cannot be hashed: no memory
+        return available_quantities(models0, y0)
+    if key not in _AVAILABLE:
+        _AVAILABLE[key] = frozenset(available_quantities(models0, y0))
+    return _AVAILABLE[key]
+
+
 def _check_outputs(spec, available):
-    for name in spec.output.quantities:
-        check_quantity("output.quantities", name, available)
+    for i, name in enumerate(spec.output.quantities):
+        check_quantity(f"output.quantities[{i}]", name, available)
     return spec.output.quantities
 
 
@@ -409,17 +570,10 @@ def _jumps(events, sel: _Selection):
         path = f"events[{k}] ({e.name})"
         mass_model = sel.selects[k].get("mass", mass_model)
         if e.jettison and not MODELS["mass"][mass_model].has_stages:
-            raise InputError(f"{path}.jettison: the mass model in force ({mass_model!r}) has no stages to drop "
-                             f"(stages: {sorted(n for n, c in MODELS['mass'].items() if c.has_stages)})")
+            raise deck_error(f"{path}.jettison", f"the mass model in force ({mass_model!r}) has no stages to drop "
+                             f"(models with stages: {sorted(n for n, c in MODELS['mass'].items() if c.has_stages)})")
         jettison[k] = bool(e.jettison)
-        if not (np.isfinite(e.delta_mass) and e.delta_mass >= 0):
-            raise InputError(f"{path}.delta_mass: must be >= 0 kg (got {e.delta_mass})")
         dmass[k] = e.delta_mass
-        v = np.asarray(e.delta_v, dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise InputError(f"{path}.delta_v: expected 3 finite components [m/s], got {e.delta_v!r}")
-        dv[k] = v
-        if e.delta_v_frame not in DELTA_V_FRAMES:
-            raise InputError(f"{path}.delta_v_frame: must be one of {DELTA_V_FRAMES} (got {e.delta_v_frame!r})")
+        dv[k] = np.asarray(e.delta_v, dtype=float)
         dv_eci[k] = e.delta_v_frame == "eci"
     return jnp.asarray(jettison), jnp.asarray(dmass), jnp.asarray(dv), jnp.asarray(dv_eci)

@@ -17,85 +17,74 @@ Layout (every key is checked; an unknown key is an error naming its path)::
 import tomllib
 from pathlib import Path
 
-from .._checks import InputError
+from .._checks import InputError, deck_error, did_you_mean
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
 _TOP = {"mission", "initial", "solver", "output", "tables", "events"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
+_EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
+                 "delta_mass": "delta_mass", "delta_v": "delta_v", "delta_v_frame": "delta_v_frame"}
+"""Deck key -> :class:`EventSpec` field, for the optional keys of an event."""
 
 
-def _check_keys(path, table, allowed):
-    if not isinstance(table, dict):
-        raise InputError(f"{path}: expected a table, got {type(table).__name__}")
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise InputError(f"{path}: unknown key(s) {unknown} (allowed: {sorted(allowed)})")
+def _table(path, value, allowed=None, required=()):
+    """``value`` checked to be a TOML table with only ``allowed`` keys (if given) and every ``required`` one
+    (``path`` "" for the document itself)."""
+    if not isinstance(value, dict):
+        raise deck_error(path or "deck", f"expected a table, got {value!r}")
+    if allowed is not None:
+        for key in value:
+            if key not in allowed:
+                raise deck_error(f"{path}.{key}" if path else key,
+                                 f"unknown key (allowed: {sorted(allowed)}){did_you_mean(key, allowed)}")
+    for key in required:
+        if key not in value:
+            raise deck_error(f"{path}.{key}" if path else key, "missing")
+    return value
 
 
-def _typed(path, value, types: tuple, what):
-    if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
-        raise InputError(f"{path}: expected {what}, got {value!r}")
+def _array_of_tables(path, value):
+    if not isinstance(value, list):
+        raise deck_error(path, f"expected an array of tables ([[...]] or [{{...}}, ...]), got {value!r}")
     return value
 
 
 def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
-    """Parse a decoded TOML document into a :class:`MissionSpec`."""
-    _check_keys(source, data, _TOP)
-    mission = data.get("mission", {})
-    _check_keys("mission", mission, {"name", "description"})
-    if "initial" not in data:
-        raise InputError("initial: missing (the initial conditions)")
-    if "events" not in data:
-        raise InputError("events: missing (the event sequence, as [[events]] tables)")
-    solver = data.get("solver", {})
-    _check_keys("solver", solver, SolverSpec.__dataclass_fields__)
-    output = data.get("output", {})
-    _check_keys("output", output, OutputSpec.__dataclass_fields__)
-    if "quantities" in output:
-        output = dict(output, quantities=tuple(output["quantities"]))
-    tables = data.get("tables", {})
-    if not isinstance(tables, dict):
-        raise InputError("tables: expected a table of [tables.NAME] entries")
+    """Parse a decoded TOML document into a :class:`MissionSpec`.
+
+    This step checks the deck's structure: tables where tables belong, no unknown keys (with the nearest valid
+    name suggested), the required keys present. The values themselves (types, ranges, names of models,
+    quantities and events) are checked by :func:`flightsim_jax.mission.build.build_mission`, which checks a
+    :class:`MissionSpec` built in Python the same way.
+    """
+    _table("", data, _TOP, required=("initial", "events"))
+    mission = _table("mission", data.get("mission", {}), {"name", "description"})
+    initial = _table("initial", data["initial"])
+    solver = _table("solver", data.get("solver", {}), SolverSpec.__dataclass_fields__)
+    output = dict(_table("output", data.get("output", {}), OutputSpec.__dataclass_fields__))
+    if isinstance(output.get("quantities"), list):
+        output["quantities"] = tuple(output["quantities"])
+    tables = _table("tables", data.get("tables", {}))
     events = []
-    raw_events = data["events"]
-    if not isinstance(raw_events, list):
-        raise InputError("events: expected an array of tables ([[events]])")
-    for k, ev in enumerate(raw_events):
-        path = f"events[{k}]"
-        _check_keys(path, ev, _EVENT)
-        if "name" not in ev:
-            raise InputError(f"{path}.name: missing")
-        name = _typed(f"{path}.name", ev["name"], (str,), "a string")
-        path = f"events[{k}] ({name})"
+    for k, ev in enumerate(_array_of_tables("events", data["events"])):
+        _table(f"events[{k}]", ev, _EVENT, required=("name",))
+        name = ev["name"]
+        path = f"events[{k}] ({name})" if isinstance(name, str) else f"events[{k}]"
         criteria = []
-        for j, c in enumerate(ev.get("criteria", [])):
-            cpath = f"{path}.criteria[{j}]"
-            _check_keys(cpath, c, _CRITERION)
-            for req in ("quantity", "target"):
-                if req not in c:
-                    raise InputError(f"{cpath}.{req}: missing")
-            criteria.append(CriterionSpec(
-                quantity=_typed(f"{cpath}.quantity", c["quantity"], (str,), "a quantity name"),
-                target=float(_typed(f"{cpath}.target", c["target"], (int, float), "a number")),
-                direction=c.get("direction", "rising"),
-                scale=float(_typed(f"{cpath}.scale", c.get("scale", 1.0), (int, float), "a number")),
-                since=c.get("since"),
-            ))
+        for j, c in enumerate(_array_of_tables(f"{path}.criteria", ev.get("criteria", []))):
+            c = _table(f"{path}.criteria[{j}]", c, _CRITERION, required=("quantity", "target"))
+            criteria.append(CriterionSpec(**c))
         inputs = {}
-        for slot, inp in ev.get("inputs", {}).items():
-            if not isinstance(inp, dict):
-                raise InputError(f"{path}.inputs.{slot}: expected a table (model = ..., parameters)")
-            params = {key: v for key, v in inp.items() if key != "model"}
-            inputs[slot] = SlotInput(model=inp.get("model"), params=params)
-        events.append(EventSpec(
-            name=name, event_class=ev.get("class", "ordered_primary"), description=ev.get("description", ""), criteria=tuple(criteria), inputs=inputs,
-            jettison=bool(_typed(f"{path}.jettison", ev.get("jettison", False), (bool,), "true or false")),
-            delta_mass=float(ev.get("delta_mass", 0.0)), delta_v=tuple(ev.get("delta_v", (0.0, 0.0, 0.0))),
-            delta_v_frame=ev.get("delta_v_frame", "vnb"),
-        ))
+        for slot, inp in _table(f"{path}.inputs", ev.get("inputs", {})).items():
+            _table(f"{path}.{slot}", inp)
+            inputs[slot] = SlotInput(model=inp.get("model"), params={key: v for key, v in inp.items() if key != "model"})
+        optional = {field: ev[key] for key, field in _EVENT_FIELDS.items() if key in ev}
+        if isinstance(optional.get("delta_v"), list):
+            optional["delta_v"] = tuple(optional["delta_v"])
+        events.append(EventSpec(name=name, criteria=tuple(criteria), inputs=inputs, **optional))
     return MissionSpec(
-        name=mission.get("name", source), description=mission.get("description", ""), initial=dict(data["initial"]),
+        name=mission.get("name", source), description=mission.get("description", ""), initial=dict(initial),
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
     )
 

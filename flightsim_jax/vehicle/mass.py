@@ -10,7 +10,7 @@ from typing import ClassVar, final
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._checks import check_positive, check_scalars, check_shape
+from .._checks import check_index, check_positive, check_scalars, check_shape
 from ._base import AbstractMass, MassProperties
 
 
@@ -103,6 +103,7 @@ class StagedMass(AbstractMass):
         check_positive("StagedMass.propellant_masses", self.propellant_masses, allow_zero=True)
         check_scalars(self, "payload_mass", "stage")
         check_positive("StagedMass.payload_mass", self.payload_mass, allow_zero=True)
+        check_index("StagedMass.stage", self.stage, jnp.shape(self.dry_masses)[0])
 
     def burnout_mass(self):
         """Mass [kg] of the current configuration with the burning stage's propellant spent."""
