@@ -4,14 +4,23 @@ One simulation per case (cached for the module); one assertion per (case, compar
 worst difference over the whole-second samples 0..30 s must be within the foundation issue's tolerance
 (:data:`flightsim_jax.verification.nesc.TOLERANCES`: altitude 0.05 ft, Earth-relative velocity 1e-3
 ft/s, latitude/longitude 1e-8 deg, body rates 1e-4 deg/s, Euler angles 1e-3 deg, air data 1e-5 relative,
-Mach and dynamic pressure 1e-5 relative or 1e-6 absolute near zero).
+Mach and dynamic pressure 1e-5 relative or 1e-6 absolute near zero). The two case 9 rows the reference
+and the 1976 standard cannot both meet (``nesc.KNOWN_DEVIATIONS``) are held to their documented bounds
+instead, and the longitude one is explained by a run with sim_04's own density.
 """
 
+import csv
 import functools
+from importlib import resources
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flightsim_jax._math.interp import Table1D
+from flightsim_jax.environment import US1976Atmosphere
+from flightsim_jax.environment._base import AbstractAtmosphere, AtmosphereOut
 from flightsim_jax.verification import nesc
 
 # The issue's tolerances, written out here so that a change to the library's table cannot loosen the test.
@@ -46,12 +55,15 @@ AIR = ["airDensity_slug_ft3", "ambientPressure_lbf_ft2", "ambientTemperature_dgR
 EXPECTED_COLUMNS = {1: KINEMATIC, 2: KINEMATIC + ROTATION, 6: KINEMATIC + AIR, 9: KINEMATIC + AIR}
 
 PAIRS = [(case, col) for case, cols in EXPECTED_COLUMNS.items() for col in cols]
-_PARAMS = [
-    pytest.param(case, col, id=f"case{case}-{col}",
-                 marks=[pytest.mark.xfail(strict=True, reason=nesc.KNOWN_DEVIATIONS[(case, col)])]
-                 if (case, col) in nesc.KNOWN_DEVIATIONS else [])
-    for case, col in PAIRS
-]
+WITHIN = [(case, col) for case, col in PAIRS if (case, col) not in nesc.KNOWN_DEVIATIONS]
+
+# The documented bounds of the two case 9 rows that sim_04 and the 1976 standard cannot both meet (the
+# reasons: nesc.KNOWN_DEVIATIONS). Measured 1.030e-5 relative and 1.261e-8 deg. These are asserted, not
+# expected to fail: an expected failure would pass however large the error grew.
+DEVIATION_BOUNDS = {
+    (9, "ambientPressure_lbf_ft2"): 1.1e-5,  # relative
+    (9, "longitude_deg"): 1.4e-8,  # [deg]
+}
 
 
 @functools.cache
@@ -65,7 +77,7 @@ def test_case_compares_every_required_column(case):
     assert sorted(_rows(case)) == sorted(EXPECTED_COLUMNS[case])
 
 
-@pytest.mark.parametrize("case,quantity", _PARAMS)
+@pytest.mark.parametrize("case,quantity", WITHIN, ids=[f"case{c}-{q}" for c, q in WITHIN])
 def test_within_issue_tolerance(case, quantity):
     row = _rows(case)[quantity]
     assert np.isfinite(row["worst"])
@@ -103,3 +115,70 @@ def test_known_deviation_is_in_the_reference_itself():
     r_standard = 8.31432e3 / 28.9644
     assert np.all(np.abs(r_ref / r_standard - 1) > 9e-6)
     assert abs(p[0] / 101325.0 - 1) > 1e-5
+
+
+@pytest.mark.parametrize("case,quantity", sorted(DEVIATION_BOUNDS), ids=[f"case{c}-{q}" for c, q in sorted(DEVIATION_BOUNDS)])
+def test_known_deviation_within_documented_bound(case, quantity):
+    """The two rows over the issue's tolerance stay within their documented bound, and the comparison
+    table still marks them as known deviations (with their note), not as failures."""
+    assert set(DEVIATION_BOUNDS) == set(nesc.KNOWN_DEVIATIONS)
+    row = _rows(case)[quantity]
+    assert np.isfinite(row["worst"])
+    assert row["worst"] <= DEVIATION_BOUNDS[(case, quantity)], (
+        f"case {case} {quantity}: worst difference {row['worst']:.3e} > documented bound "
+        f"{DEVIATION_BOUNDS[(case, quantity)]:.1e}")
+    assert row["known_deviation"] and not row["ok"]
+    table = nesc.format_table([row])
+    assert "over (known, see note)" in table and nesc.KNOWN_DEVIATIONS[(case, quantity)] in table
+
+
+class _DensityScaledUS1976(AbstractAtmosphere):
+    """US 1976 with its density multiplied by a tabulated factor of geodetic altitude [m] (linear
+    interpolation): here sim_04's own density over the 1976 standard's, along the case 9 reference."""
+
+    factor: Table1D
+
+    def __call__(self, altitude):
+        out = US1976Atmosphere()(altitude)
+        return AtmosphereOut(out.density * self.factor(altitude), out.pressure, out.temperature,
+                             out.speed_of_sound)
+
+
+def _sim04_density_factor():
+    """sim_04's density / the 1976 standard's, against altitude [m], from every 0.1 s row of the case 9
+    reference up to the apex (3.26 km at 24.1 s, the climbing branch); the descending rows must give the same factor
+    at their altitudes (sim_04's density is a function of altitude alone)."""
+    text = resources.files(nesc.__name__.rsplit(".", 1)[0]).joinpath("data/Atmos_09_sim_04.csv").read_text()
+    rows = [r for r in csv.DictReader(text.splitlines()) if float(r["time"]) <= 30.0 + 1e-9]
+    h = np.array([float(r["altitudeMsl_ft"]) for r in rows]) * nesc.FT
+    rho = np.array([float(r["airDensity_slug_ft3"]) for r in rows]) * nesc.SLUG / nesc.FT**3
+    rho_std = np.asarray(jax.vmap(lambda z: US1976Atmosphere()(z).density)(jnp.asarray(h)))
+    factor = rho / rho_std
+    apex = int(np.argmax(h))
+    assert np.all(np.diff(h[: apex + 1]) > 0)
+    descending = np.interp(h[apex + 1:], h[: apex + 1], factor[: apex + 1])
+    assert np.max(np.abs(descending - factor[apex + 1:])) < 2e-11  # measured 5.3e-12
+    return h[: apex + 1], factor[: apex + 1]
+
+
+def test_case9_longitude_with_sim04_density():
+    """Why the case 9 longitude row is over 1e-8 deg: with sim_04's own density substituted for the 1976
+    standard's (a density-scaled US 1976, scale factor interpolated from the reference's density column;
+    the factor is up to 1 + 8.6e-7), the longitude difference falls below 5e-9 deg. The factor moves the
+    longitude, so the residual is the density's doing, not the kinematics'."""
+    import equinox as eqx
+
+    from flightsim_jax import simulate
+
+    h, factor = _sim04_density_factor()
+    assert 5e-7 < np.max(np.abs(factor - 1.0)) < 1e-5  # sim_04's density really differs, within its tolerance
+    models, y0 = nesc.CASES[9][1]()
+    models = eqx.tree_at(lambda m: m.atmosphere, models, _DensityScaledUS1976(Table1D(h, factor)))
+    ref = nesc.reference(9)
+    sol = simulate(models, y0, 30.0, ts=jnp.asarray(ref["time"]), outputs=nesc.OUTPUTS)
+    sim = nesc.to_nesc(jax.device_get(sol.outputs))
+    worst = nesc.worst_difference("longitude_deg", sim["longitude_deg"], ref["longitude_deg"])
+    print(f"case 9 longitude with sim_04 density: {worst:.3e} deg (US 1976: {_rows(9)['longitude_deg']['worst']:.3e})")
+    assert worst < 5e-9  # measured 3.03e-9 deg (1.261e-8 with the 1976 standard's density)
+    # the substitution took: sim_04's density along the run, to 2.6e-8 relative (8.6e-7 with US 1976)
+    assert nesc.worst_difference("airDensity_slug_ft3", sim["airDensity_slug_ft3"], ref["airDensity_slug_ft3"]) < 8e-8
