@@ -24,6 +24,7 @@ PERIOD = 2.0 * np.pi * np.sqrt(A**3 / MU)  # [s]
 R_P = A * (1.0 - ECC)
 V_P = np.sqrt(MU * (1.0 + ECC) / R_P)  # vis-viva at periapsis
 ORBIT_TOL = 1e-14  # Dopri8 rtol = atol
+# Tolerances below: about 3x what each check achieves (measured values in the comments).
 T_RESTART = 9.75 * PERIOD  # after the 10th apoapsis: the next periapsis is the one at 10 T
 
 
@@ -55,34 +56,34 @@ def test_orbit_runs_complete(orbit):
 def test_orbit_energy_conserved(orbit):
     _, leg1, _ = orbit
     e0 = 0.5 * V_P**2 - MU / R_P  # = -mu / (2 a)
-    assert abs(e0 / (-MU / (2 * A)) - 1.0) < 1e-14
+    assert abs(e0 / (-MU / (2 * A)) - 1.0) < 2e-15  # measured 5.6e-16 (rounding)
     energy = np.asarray(leg1.outputs["orbital_energy"])
     drift = np.max(np.abs(energy / e0 - 1.0))
     # independent of the library's orbital-element code: from |r| and |v|
     own = 0.5 * np.asarray(leg1.outputs["inertial_speed"]) ** 2 - MU / np.asarray(leg1.outputs["radius"])
-    assert drift <= 1e-10
-    assert np.max(np.abs(own / e0 - 1.0)) <= 1e-10
+    assert drift <= 5e-11  # measured 1.68e-11 over 9.75 revolutions (Dopri8, rtol = atol = 1e-14)
+    assert np.max(np.abs(own / e0 - 1.0)) <= 5e-11  # measured 1.68e-11
 
 
 def test_orbit_angular_momentum_conserved(orbit):
     _, leg1, _ = orbit
     o = leg1.outputs
     h = np.asarray(o["radius"]) * np.asarray(o["inertial_speed"]) * np.cos(np.asarray(o["inertial_flight_path_angle"]))
-    assert np.max(np.abs(h / (R_P * V_P) - 1.0)) <= 1e-10
+    assert np.max(np.abs(h / (R_P * V_P) - 1.0)) <= 2.5e-11  # measured 7.6e-12
     # the orbit really is eccentric over the grid (so these are not trivially constant)
     assert np.ptp(np.asarray(o["radius"])) > 1.9 * ECC * A * 0.99
 
 
 def test_orbit_period_closes_at_ten_periods(orbit):
     _, _, leg2 = orbit
-    assert abs(float(leg2.t_final) - 10.0 * PERIOD) <= 1e-6  # [s]
+    assert abs(float(leg2.t_final) - 10.0 * PERIOD) <= 6e-9  # [s]; measured 1.96e-9 s of 9.8e4 s
 
 
 def test_orbit_state_returns_to_start(orbit):
     y0, _, leg2 = orbit
     yf = leg2.y_final
-    assert np.linalg.norm(np.asarray(yf.r) - np.asarray(y0.r)) / R_P <= 1e-9
-    assert np.linalg.norm(np.asarray(yf.v) - np.asarray(y0.v)) / V_P <= 1e-9
+    assert np.linalg.norm(np.asarray(yf.r) - np.asarray(y0.r)) / R_P <= 7e-12  # measured 2.25e-12
+    assert np.linalg.norm(np.asarray(yf.v) - np.asarray(y0.v)) / V_P <= 7e-12  # measured 2.23e-12
 
 
 # --- (b) rocket in vacuum, no gravity ----------------------------------------------------------------
@@ -109,18 +110,18 @@ def rocket():
 def test_rocket_burnout_time(rocket):
     _, sol = rocket
     assert int(sol.status) == 1
-    assert abs(float(sol.t_final) - T_BURN) <= 1e-9  # [s]
-    assert abs(float(sol.y_final.m) - M1) <= 1e-9 * M1
+    assert abs(float(sol.t_final) - T_BURN) <= 1e-10  # [s]; measured 3.4e-11 s
+    assert abs(float(sol.y_final.m) - M1) <= 2e-12 * M1  # measured 5.7e-13 relative
 
 
 def test_rocket_delta_v_is_tsiolkovsky(rocket):
     y0, sol = rocket
     dv = np.asarray(sol.y_final.v) - np.asarray(y0.v)
     expected = ISP * G0 * np.log(M0 / M1)
-    assert abs(np.linalg.norm(dv) / expected - 1.0) <= 1e-9
+    assert abs(np.linalg.norm(dv) / expected - 1.0) <= 1.6e-12  # measured 5.2e-13 (rtol = atol = 1e-13)
     # along the body x axis, which the attitude maps away from ECI x
     axis = np.asarray(rotate(Q_ROCKET, jnp.array([1.0, 0.0, 0.0])))
-    assert np.linalg.norm(dv / np.linalg.norm(dv) - axis) <= 1e-12
+    assert np.linalg.norm(dv / np.linalg.norm(dv) - axis) <= 1e-15  # measured 2.0e-16
     assert np.linalg.norm(axis - np.array([1.0, 0.0, 0.0])) > 0.1
 
 
@@ -152,13 +153,13 @@ def test_top_body_rates_precess_at_analytic_rate(top):
     expected = np.stack([w_perp * np.cos(phase0 + PRECESSION * TOP_TS), w_perp * np.sin(phase0 + PRECESSION * TOP_TS),
                          np.full_like(TOP_TS, W0[2])], -1)
     err = np.linalg.norm(w - expected, axis=1) / np.linalg.norm(W0)
-    assert np.max(err) <= 1e-9
+    assert np.max(err) <= 8e-11  # measured 2.6e-11 (rtol = atol = 1e-12)
 
 
 def test_top_quaternion_stays_unit(top):
     _, sol = top
     q = np.asarray(sol.outputs["q_eci_body"])
-    assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0)) <= 1e-12
+    assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0)) <= 2.2e-13  # measured 7.3e-14
     assert np.max(np.abs(q - q[0])) > 0.1  # the body does rotate
 
 
@@ -167,4 +168,4 @@ def test_top_inertial_angular_momentum_constant(top):
     w = np.asarray(sol.outputs["body_rates"])
     q = np.asarray(sol.outputs["q_eci_body"])
     h = np.stack([np.asarray(rotate(jnp.asarray(qi), inertia @ jnp.asarray(wi))) for qi, wi in zip(q, w)])
-    assert np.max(np.linalg.norm(h - h[0], axis=1)) / np.linalg.norm(h[0]) <= 1e-10
+    assert np.max(np.linalg.norm(h - h[0], axis=1)) / np.linalg.norm(h[0]) <= 4e-12  # measured 1.3e-12

@@ -1,5 +1,7 @@
 """Reverse-mode derivatives through ``simulate`` (default RecursiveCheckpointAdjoint) against central finite
-differences of the same compiled function."""
+differences of the same compiled function, Richardson-extrapolated (as in ``tests/test_guidance.py``):
+``(4 D(h/2) - D(h)) / 3`` cancels the O(h^2) truncation error of the central difference ``D``, leaving
+O(h^4) and the solver's noise (rtol = atol = 1e-12) divided by h."""
 
 import equinox as eqx
 import jax
@@ -12,13 +14,19 @@ from flightsim_jax.environment.earth import ecef_from_eci
 from flightsim_jax.vehicle import ConstantDrag, RigidMass
 from flightsim_jax.verification import nesc
 
-TOL = 1e-12  # solver rtol = atol: FD noise from step-size selection stays far below the 1e-6 criterion
+TOL = 1e-12  # solver rtol = atol
+
+
+def richardson(value, x, h):
+    """Richardson extrapolation of central differences of ``value`` at ``x`` with steps ``h`` and ``h / 2``."""
+    central = lambda step: (value(x + step) - value(x - step)) / (2 * step)
+    return (4 * central(0.5 * h) - central(h)) / 3
 
 
 # --- (a) NESC case 6: final altitude against the drag coefficient -----------------------------------
 
 CD0 = 0.1
-CD_STEP = 1e-4  # truncation error ~ (step / CD)^2 ~ 1e-8 relative
+CD_STEP = 5e-3  # plain central differences: 1.9e-5 relative (truncation); Richardson: 6e-10 (solver noise)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +42,7 @@ def case6():
     grad = eqx.filter_jit(jax.grad(final_altitude, has_aux=True))
     g, status = grad(jnp.asarray(CD0))
     value = lambda cd: float(final_altitude(jnp.asarray(cd))[0])
-    fd = (value(CD0 + CD_STEP) - value(CD0 - CD_STEP)) / (2 * CD_STEP)
+    fd = richardson(value, CD0, CD_STEP)
     return float(g), fd, int(status), value(CD0)
 
 
@@ -43,14 +51,14 @@ def test_case6_altitude_gradient_matches_fd(case6):
     assert status == 0
     assert 4000.0 < h < 6000.0  # the NESC case: ~16 300 ft at 30 s
     assert g > 0.0  # more drag, slower fall, higher at 30 s
-    assert abs(g / fd - 1.0) <= 1e-6
+    assert abs(g / fd - 1.0) <= 2e-9  # measured 6.3e-10
 
 
 # --- (b) cannonball on a rotating WGS-84 Earth: range against the launch flight-path angle ---------
 
 EARTH = EllipsoidalEarth()
 GAMMA0 = 40.0  # launch flight-path angle [deg]
-GAMMA_STEP = 1e-3  # [deg]
+GAMMA_STEP = 0.1  # [deg]; plain central differences: 9.8e-7 relative (truncation); Richardson: 7e-10
 
 
 def _cannonball_models():
@@ -78,7 +86,7 @@ def cannonball():
     grad = eqx.filter_jit(jax.grad(cannonball_range, has_aux=True))
     g, (status, t_impact) = grad(jnp.asarray(GAMMA0))
     value = lambda gam: float(cannonball_range(jnp.asarray(gam))[0])
-    fd = (value(GAMMA0 + GAMMA_STEP) - value(GAMMA0 - GAMMA_STEP)) / (2 * GAMMA_STEP)
+    fd = richardson(value, GAMMA0, GAMMA_STEP)
     return float(g), fd, int(status), float(t_impact), value(GAMMA0)
 
 
@@ -92,4 +100,4 @@ def test_cannonball_stops_at_ground_impact(cannonball):
 def test_cannonball_range_gradient_matches_fd(cannonball):
     g, fd, *_ = cannonball
     assert g > 0.0  # below the optimum angle, steeper goes further
-    assert abs(g / fd - 1.0) <= 1e-6
+    assert abs(g / fd - 1.0) <= 2.2e-9  # measured 7.2e-10

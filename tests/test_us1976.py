@@ -157,8 +157,14 @@ def test_jit_and_vmap_equal_a_loop():
 )
 def test_density_gradient_matches_central_differences(z):
     step = 0.5  # [m]
-    central = (density(z + step) - density(z - step)) / (2.0 * step)
-    assert float(density_gradient(z)) == pytest.approx(float(central), rel=1e-6)
+
+    def central(h):
+        return float((density(z + h) - density(z - h)) / (2.0 * h))
+
+    richardson = (4.0 * central(0.5 * step) - central(step)) / 3.0  # truncation error O(step^4)
+    # measured 2.7e-9 at worst (1100 km, rounding of rho ~ 1e-15 kg/m^3; below 150 km 1e-11 to 1e-10;
+    # plain central differences: 2.2e-9, truncation)
+    assert float(density_gradient(z)) == pytest.approx(richardson, rel=8e-9)
 
 
 def test_gradients_are_finite_everywhere():
@@ -177,4 +183,6 @@ def test_shipped_table_matches_its_generator():
     spec.loader.exec_module(tool)
     rows = tool.build(tool.SEGMENTS)
     shipped = np.loadtxt(tool.OUTPUT, delimiter=",")
-    np.testing.assert_allclose(rows, shipped, rtol=1e-10, atol=0.0)
+    # measured: bit-for-bit here (scipy DOP853 at rtol 1e-12); 1e-12 leaves room only for another platform's
+    # rounding moving the generator's integration within its own tolerance
+    np.testing.assert_allclose(rows, shipped, rtol=1e-12, atol=0.0)
