@@ -147,7 +147,7 @@ def test_jit_and_vmap_equal_a_loop():
     for k in range(z.size):
         single = us1976_properties(z[k])  # eager scalar call
         for out, ref in zip(batched, single):
-            assert float(out[k]) == pytest.approx(float(ref), rel=1e-14)
+            assert float(out[k]) == pytest.approx(float(ref), rel=1e-14, abs=0.0)  # rho ~ 1e-15 at 1000 km
 
 
 @pytest.mark.parametrize(
@@ -164,7 +164,7 @@ def test_density_gradient_matches_central_differences(z):
     richardson = (4.0 * central(0.5 * step) - central(step)) / 3.0  # truncation error O(step^4)
     # measured 2.7e-9 at worst (1100 km, rounding of rho ~ 1e-15 kg/m^3; below 150 km 1e-11 to 1e-10;
     # plain central differences: 2.2e-9, truncation)
-    assert float(density_gradient(z)) == pytest.approx(richardson, rel=8e-9)
+    assert float(density_gradient(z)) == pytest.approx(richardson, rel=8e-9, abs=0.0)  # abs: approx's 1e-12 default
 
 
 def test_gradients_are_finite_everywhere():
