@@ -103,7 +103,7 @@ def test_fixed_step_takes_the_steps_it_is_given():
 
 
 def test_fixed_step_must_be_positive():
-    with pytest.raises(InputError, match=r"solver\.fixed_step: must be a step > 0"):
+    with pytest.raises(InputError, match=r"solver\.fixed_step: expected a number > 0, got -1\.0"):
         build_mission(_circular_orbit_spec(fixed_step=-1.0))
 
 
