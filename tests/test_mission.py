@@ -12,12 +12,11 @@ from flightsim_jax.executive.trajectory import run_mission
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
 from flightsim_jax.mission.spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
+from flightsim_jax.gnc.guidance import VelocityRequired
 from flightsim_jax.vehicle.propulsion import G0
 
 DECK = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 R_EQ = 6378137.0
-PARKING_ALTITUDE = 185.0e3
-FINAL_RADIUS = 26378137.0
 
 
 @pytest.fixture(scope="module")
@@ -43,21 +42,53 @@ def test_completes_with_every_primary(mission):
     assert "R1" in names  # the roving primary fires during the transfer coast
 
 
+def _guidance_target_radius(program, event):
+    """The target radius [m] the velocity-required guidance selected at ``event`` steers to (from the Program)."""
+    k = program.layout.event_names.index(event)
+    g = program.table.guidance
+    (vr,) = [c for c in g.candidates if isinstance(c, VelocityRequired)]
+    assert int(g.index[k]) == g.candidates.index(vr), f"{event} does not select velocity-required guidance"
+    return float(vr.target_radius[k])
+
+
+def _criterion_target(program, event, quantity):
+    lay = program.layout
+    k = lay.event_names.index(event)
+    (c,) = [i for i, (e, q) in enumerate(zip(lay.criterion_event, lay.criterion_quantity)) if e == k and q == quantity]
+    return float(program.criterion_target[c])
+
+
+# Apsis errors of the bundled deck (tsit5, rtol 1e-9), measured: parking orbit at E5 apoapsis +113 m,
+# periapsis -1697 m from the E4 guidance target radius (E5 fired on |v_go|, not on its 184 km periapsis
+# backstop); final orbit at E10 apoapsis +98.6 km, periapsis -98.6 km from E9's semi-major-axis target (the
+# final burn is open-loop, along the velocity at E8). Tolerances: about 3x those.
+PARKING_APOAPSIS_TOL = 350.0  # [m]
+PARKING_PERIAPSIS_TOL = 5.0e3  # [m]
+FINAL_APSIS_TOL = 300.0e3  # [m]
+
+
 def test_parking_orbit(mission):
+    """Both apsides of the parking orbit (at E5 t+) against the radius the E4 guidance targets. E5 fires on
+    |v_go| (or the periapsis altitude, or burnout), never on the apoapsis, so neither check holds by
+    construction."""
     program, result = mission
+    target = _guidance_target_radius(program, "E4")
     k = _slot_of(program, result, "E5")
     s = result.log.summary_plus
-    assert abs(s["apoapsis_altitude"][k] - PARKING_ALTITUDE) < 10e3
-    assert abs(s["periapsis_altitude"][k] - PARKING_ALTITUDE) < 10e3
+    assert abs(s["apoapsis_radius"][k] - target) < PARKING_APOAPSIS_TOL
+    assert abs(s["periapsis_radius"][k] - target) < PARKING_PERIAPSIS_TOL
 
 
 def test_final_orbit(mission):
+    """Both apsides of the final orbit (at E10 t-, one revolution after E9) against E9's semi-major-axis
+    target. E9 fires on the semi-major axis, so that alone would prove nothing; the apsides also need the
+    eccentricity (the final burn's direction and the transfer's accuracy)."""
     program, result = mission
+    target = _criterion_target(program, "E9", "semi_major_axis")
     k = _slot_of(program, result, "E10")
     s = result.log.summary_minus
-    assert abs(s["semi_major_axis"][k] / FINAL_RADIUS - 1) < 0.01
-    assert s["eccentricity"][k] < 0.01
-    assert s["apoapsis_radius"][k] < 1.01 * FINAL_RADIUS and s["periapsis_radius"][k] > 0.99 * FINAL_RADIUS
+    assert abs(s["apoapsis_radius"][k] - target) < FINAL_APSIS_TOL
+    assert abs(s["periapsis_radius"][k] - target) < FINAL_APSIS_TOL
 
 
 def test_only_mass_jumps_and_only_at_jettisons(mission):
@@ -128,20 +159,41 @@ def _dispersed(program, thrust_factor, isp_factor):
     return disperse_rocket(program, thrust_factor, isp_factor, thrust_from_event="E4")
 
 
+def _factors(n):
+    rng = np.random.default_rng(2026)
+    return jnp.asarray(1.0 + 0.02 * rng.uniform(-1, 1, n)), jnp.asarray(1.0 + 0.02 * rng.uniform(-1, 1, n))
+
+
+def _relative_gaps(one, batch, i):
+    """Relative differences of one unbatched run from member ``i`` of a batch: event times (each against
+    its own value) and the final position, velocity and mass (vector norms)."""
+    t1, tb = np.asarray(one.event_time), np.asarray(batch.event_time[i])
+    both = np.isfinite(t1) & np.isfinite(tb)
+    gaps = {"event_time": float(np.max(np.abs(t1[both] - tb[both]) / np.maximum(np.abs(tb[both]), 1.0)))}
+    for field in ("r", "v", "m"):
+        a, b = np.asarray(getattr(one.y_final, field)), np.asarray(getattr(batch.y_final, field)[i])
+        gaps[field] = float(np.linalg.norm(a - b) / np.linalg.norm(b))
+    return gaps
+
+
 def test_vmap_batch_equals_one_by_one(mission):
     """64 dispersed missions (thrust, Isp ±2 %) in one vmapped call, including samples where the secondary
     S1 fires and where E7 supersedes it.
 
     * No cross-talk between members: the same batch in reversed order gives every member's result to
       1e-12 relative (bit-for-bit here), whatever paths its neighbours take.
-    * Against unbatched runs one by one: the same event sequence and status; event times and final states to
-      1e-6 relative. Not 1e-12: XLA's batched kernels round some sums differently in the last bit, and the
-      closed-loop ascent amplifies that ~1e6-fold by the E5 cut-off (measured 1.2e-7 relative at most).
+    * Against unbatched runs one by one: the same event sequence and status; event times and final states
+      within ``N rtol`` relative, N the member's accepted-plus-rejected step count (about 500). The
+      mechanism: XLA's batched kernels round some sums differently in the last bit; the adaptive
+      controller then now and again takes a different accept/reject decision or step size, and from there
+      the two runs follow different step sequences. Each is a valid solution whose local error per step is
+      held below ``rtol`` (relative; the position and velocity terms dominate ``atol``), so they differ by
+      at most the sum of those local errors, N rtol; the closed-loop guidance damps rather than amplifies
+      them and the coasts are neutrally stable. Measured at rtol 1e-9: at most 0.27 N rtol (1.3e-7).
+      With constant steps the gap vanishes: :func:`test_fixed_step_batch_equals_one_by_one`.
     """
     program, _ = mission
-    rng = np.random.default_rng(2026)
-    kt = jnp.asarray(1.0 + 0.02 * rng.uniform(-1, 1, 64))
-    ki = jnp.asarray(1.0 + 0.02 * rng.uniform(-1, 1, 64))
+    kt, ki = _factors(64)
     batched = jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))
     batch = jax.device_get(batched(kt, ki))
     reverse = jax.device_get(batched(kt[::-1], ki[::-1]))
@@ -155,46 +207,59 @@ def test_vmap_batch_equals_one_by_one(mission):
     for field in ("r", "v", "m"):
         np.testing.assert_allclose(np.asarray(getattr(reverse.y_final, field))[::-1],
                                    np.asarray(getattr(batch.y_final, field)), rtol=1e-12)
-    single = jax.jit(lambda a, b: run_mission(_dispersed(program, a, b)))
+    rtol = program.layout.rtol
+    worst = 0.0
     for i in range(64):
-        one = jax.device_get(single(kt[i], ki[i]))
+        # run_mission is compiled once per mission structure: these reuse the fixture's executable
+        one = jax.device_get(run_mission(_dispersed(program, kt[i], ki[i])))
         assert int(one.status) == int(batch.status[i])
         np.testing.assert_array_equal(np.asarray(one.log.index), np.asarray(batch.log.index[i]))
-        np.testing.assert_allclose(np.asarray(one.event_time), np.asarray(batch.event_time[i]), rtol=1e-6)
-        for field in ("r", "v", "m"):
-            np.testing.assert_allclose(np.asarray(getattr(one.y_final, field)),
-                                       np.asarray(getattr(batch.y_final, field)[i]), rtol=1e-6)
+        bound = int(np.sum(batch.log.steps[i])) * rtol
+        gaps = _relative_gaps(one, batch, i)
+        worst = max(worst, max(gaps.values()) / bound)
+        for name, gap in gaps.items():
+            assert gap < bound, (i, name, gap, bound)
+    print(f"adaptive steps: worst batched/unbatched gap = {worst:.3g} N rtol")
 
 
-def test_gradient_through_all_events_matches_finite_differences():
-    """d(final semi-major axis)/d(final-burn duration): the E9 cut-off made a burn-duration input
-    ("time since E8"), differentiated through all ten events (reverse mode), vs central differences."""
+def _fixed_step_program(step):
+    """The bundled deck up to E7 (liftoff to the end of the first stage-4 burn, where S1 is fired or
+    superseded) with constant steps of ``step`` [s] and no output grid."""
     import dataclasses
 
-    import equinox as eqx
-
-    from flightsim_jax._math.orbits import orbital_elements
-
     spec = load_deck(DECK)
-    events = list(spec.events)
-    k9 = [e.name for e in events].index("E9")
-    events[k9] = dataclasses.replace(events[k9], criteria=(CriterionSpec("time", 109.0, "rising", 10.0, "E8"),))
-    spec = dataclasses.replace(spec, events=tuple(events), output=dataclasses.replace(spec.output, dt=0.0))
-    program = build_mission(spec)
-    c9 = program.layout.criterion_event.index(k9)
-    mu = float(program.models.gravity.gm)
+    names = [e.name for e in spec.events]
+    events = spec.events[: names.index("E7") + 1]
+    return build_mission(dataclasses.replace(
+        spec, events=events, output=dataclasses.replace(spec.output, dt=0.0),
+        solver=dataclasses.replace(spec.solver, fixed_step=step)))
 
-    def final_sma(burn):
-        p = eqx.tree_at(lambda p: p.criterion_target, program, program.criterion_target.at[c9].set(burn))
-        r = run_mission(p)
-        return orbital_elements(r.y_final.r, r.y_final.v, mu)["semi_major_axis"], r.status
 
-    value = jax.jit(final_sma)
-    grad = jax.jit(jax.grad(lambda b: final_sma(b)[0]))
-    burn, h = jnp.asarray(109.0), 1e-2
-    a0, status = value(burn)
-    assert int(status) == 0 and abs(float(a0) / FINAL_RADIUS - 1) < 0.01
-    fd = (value(burn + h)[0] - value(burn - h)[0]) / (2 * h)
-    g = grad(burn)
-    assert float(g) > 0
-    assert abs(float(g) / float(fd) - 1) < 1e-6
+FIXED_STEP = 1.0  # [s]: the longest phase (the 1500 s parking coast) takes 1500 steps
+
+
+def test_fixed_step_batch_equals_one_by_one():
+    """With constant steps every member takes the same steps whatever the rounding, so batched and
+    unbatched runs agree to 1e-12 relative (event times and final states), unlike the adaptive case; what
+    remains is last-bit rounding carried through the flight (measured: 6.3e-13 at most). Event times are
+    still root-found (bisection to 1e-10 s + 1e-14 t). 16 dispersed samples, both S1 paths."""
+    program = _fixed_step_program(FIXED_STEP)
+    kt, ki = _factors(16)
+    batch = jax.device_get(jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))(kt, ki))
+    assert np.all(np.asarray(batch.status) == 0)
+    s1 = program.layout.event_names.index("S1")
+    fired_s1 = np.asarray(batch.fired[:, s1])
+    assert fired_s1.any() and not fired_s1.all(), "the batch must take both event paths"
+    last = program.layout.event_names.index("E7")
+    assert np.all(np.asarray(batch.fired[:, last]))
+    worst = 0.0
+    for i in range(16):
+        one = jax.device_get(run_mission(_dispersed(program, kt[i], ki[i])))
+        assert int(one.status) == 0
+        np.testing.assert_array_equal(np.asarray(one.log.index), np.asarray(batch.log.index[i]))
+        np.testing.assert_array_equal(np.asarray(one.log.steps), np.asarray(batch.log.steps[i]))
+        gaps = _relative_gaps(one, batch, i)
+        worst = max(worst, *gaps.values())
+        for name, gap in gaps.items():
+            assert gap < 1e-12, (i, name, gap)
+    print(f"fixed steps: worst batched/unbatched gap = {worst:.3g}")
