@@ -146,8 +146,9 @@ the eccentricity per unit change of the log step size, against de/d(ln p) ~ 1.6e
 floors of order 1e-4, 1e-3, 1e-5, as measured. With constant steps (deck cut at E7, 1 s) the thrust column
 matches to 5e-7, which supports this; the Isp column then still differs by 2.8e-4 (de/d(Isp) at E7), the
 open discrepancy noted at ``FWD_REV_RTOL``, which may make up part of the 2.2e-3 here.
-The semi-major axis is not compared: E9 fires on it, so its derivatives (AD: ~7e-9 m/N, -1.2e-4 m/s, 0.23 m/rad) lie below the finite differences' noise floor (FD spread over steps 1e-3 to
-1e-5: 100 % and more)."""
+The semi-major axis is not compared: E9 fires on it, so its derivatives (AD: ~7e-9 m/N,
+-1.2e-4 m/s, 0.23 m/rad) lie below the finite differences' noise floor (FD spread over steps 1e-3 to 1e-5:
+100 % and more)."""
 
 
 def test_eccentricity_jacobian_matches_richardson_differences(problem):
