@@ -6,7 +6,7 @@ Adding a model: write its class, re-export it, and add one line here; the shared
 
 from .dynamics import kinematics as kin
 from .environment import atmosphere as atm, earth, gravity as grav, wind
-from .gnc import control, guidance as gd, sensors
+from .gnc import control, guidance as gd, peg, sensors
 from .vehicle import aerodynamics as aero, mass, propulsion as prop
 
 MODELS = {
@@ -20,7 +20,9 @@ MODELS = {
     "sensors": {"null": sensors.NullSensors},
     "guidance": {"null": gd.NullGuidance, "constant_attitude": gd.ConstantAttitude, "vertical_rise": gd.VerticalRise,
                  "pitch_over": gd.PitchOver, "zero_lift": gd.ZeroLift, "linear_tangent": gd.LinearTangent,
-                 "pitch_program": gd.PitchProgram, "velocity_required": gd.VelocityRequired},
+                 "pitch_program": gd.PitchProgram, "velocity_required": gd.VelocityRequired,
+                 "velocity_required_terminal": gd.TerminalVelocityRequired,
+                 "ascent": peg.AscentGuidance},
     "control": {"null": control.NullControl},
     "propulsion": {"null": prop.NullPropulsion, "rocket": prop.RocketEngine,
                    "tabulated_rocket": prop.TabulatedRocketEngine},

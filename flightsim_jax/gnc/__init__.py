@@ -15,9 +15,11 @@ from .guidance import (
     NullGuidance as NullGuidance,
     PitchOver as PitchOver,
     PitchProgram as PitchProgram,
+    TerminalVelocityRequired as TerminalVelocityRequired,
     VelocityRequired as VelocityRequired,
     VerticalRise as VerticalRise,
     ZeroLift as ZeroLift,
     launch_frame as launch_frame,
 )
+from .peg import AscentGuidance as AscentGuidance
 from .sensors import NullSensors as NullSensors

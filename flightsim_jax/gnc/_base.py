@@ -31,6 +31,12 @@ class GuidanceCommand(eqx.Module):
     throttle: jnp.ndarray  # commanded throttle [-]
     v_go: jnp.ndarray  # velocity to be gained [m/s], ECI, (3,); zero where not applicable
     v_go_magnitude: jnp.ndarray  # |v_go| [m/s]
+    # guidance internals (zero for models that do not compute them)
+    t_go: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(()))  # time to go to cut-off [s]
+    v_go_axial: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(()))  # v_go . thrust axis [m/s]
+    pitch: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(()))  # thrust elevation, local NED [rad]
+    yaw: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(()))  # thrust heading from north [rad]
+    converged: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(()))  # 1: iteration converged [-]
 
 
 class ControlOut(eqx.Module):

@@ -27,8 +27,9 @@ import jax.numpy as jnp
 
 from .._checks import check_positive, check_unit_quaternion
 from .._math.interp import Table1D
-from .._math.quaternion import quat_from_euler321, quat_multiply, rotate_inverse, safe_norm, safe_unit
+from .._math.quaternion import quat_from_euler321, quat_multiply, rotate, rotate_inverse, safe_norm, safe_unit
 from ..environment.earth import q_ecef_ned, q_eci_ecef
+from ..vehicle.propulsion import G0
 from ._base import AbstractGuidance, GuidanceCommand
 
 
@@ -71,13 +72,11 @@ def attitude_from_euler(q_eci_ref, roll, pitch, yaw):
     return quat_multiply(q_eci_ref, quat_from_euler321(roll, pitch, yaw))
 
 
-def attitude_along(q_eci_ned, direction_eci):
-    """Attitude with body x along ``direction_eci`` (any length) and zero roll about it, relative to
-    the local NED frame ``q_eci_ned``: ``q_eci_ned ⊗ q(0, pitch, yaw)`` with pitch the elevation of the
-    direction above the local horizontal and yaw its heading from north.
+def steering_angles(q_eci_ned, direction_eci):
+    """``(pitch, yaw)`` [rad] of ``direction_eci`` (any length) relative to the local NED frame ``q_eci_ned``:
+    pitch the elevation above the local horizontal, yaw the heading from north towards east.
 
-    Finite, with finite gradients, everywhere: a vertical direction gets yaw 0, a zero vector gets
-    body x along the local up.
+    Finite, with finite gradients, everywhere: a vertical direction gets yaw 0, a zero vector pitch 90°.
     """
     u = rotate_inverse(q_eci_ned, direction_eci)
     n, e, d = u[0], u[1], u[2]
@@ -87,6 +86,15 @@ def attitude_along(q_eci_ned, direction_eci):
     pitch = jnp.where(any_dir, jnp.arctan2(-jnp.where(any_dir, d, -1.0), horizontal), 0.5 * jnp.pi)
     has_heading = horizontal > 0.0
     yaw = jnp.where(has_heading, jnp.arctan2(e, jnp.where(has_heading, n, 1.0)), 0.0)
+    return pitch, yaw
+
+
+def attitude_along(q_eci_ned, direction_eci):
+    """Attitude with body x along ``direction_eci`` (any length) and zero roll about it, relative to
+    the local NED frame ``q_eci_ned``: ``q_eci_ned ⊗ q(0, pitch, yaw)`` with ``(pitch, yaw)`` from
+    :func:`steering_angles` (finite, with finite gradients, everywhere; a zero vector gives body x up).
+    """
+    pitch, yaw = steering_angles(q_eci_ned, direction_eci)
     return attitude_from_euler(q_eci_ned, jnp.zeros_like(pitch), pitch, yaw)
 
 
@@ -256,96 +264,141 @@ class PitchProgram(AbstractGuidance):
 _MAX_RADIAL_FRACTION = 0.97  # largest radial fraction of the thrust VelocityRequired commands [-]
 
 
-def velocity_required_steering(r, v, gravity, mu, mass, target_radius, thrust, radial_time_constant, v_go_cutoff):
-    """Explicit velocity-required steering into a circular orbit of radius ``target_radius`` [m] in the
-    current orbit plane. ECI position ``r`` [m], velocity ``v`` [m/s], gravitational acceleration
-    ``gravity`` [m/s^2], ``mu`` [m^3/s^2], ``mass`` [kg], vacuum ``thrust`` at the commanded throttle [N].
+def rocket_time_to_go(dv, mass, thrust, isp):
+    """Burn time [s] to gain ``dv`` [m/s] from ``mass`` [kg] at vacuum ``thrust`` [N] and ``isp`` [s]: the rocket
+    equation ``t = (m v_e / F) (1 - exp(-dv / v_e))``, ``v_e = isp g0`` (Tsiolkovsky; constant thrust and Isp)."""
+    ve = isp * G0
+    return mass * ve / thrust * -jnp.expm1(-dv / ve)
 
-    Returns ``(v_go, direction, t_go)``: the velocity to be gained [m/s] (ECI), the unit thrust direction
-    (ECI) and the time to go [s] of the horizontal velocity deficit. See :class:`VelocityRequired` for the law.
-    """
+
+def circle_velocity_to_be_gained(r, v, mu, target_radius):
+    """``(v_go, i_r, i_t)``: the velocity to be gained [m/s] (ECI) towards the circular orbit of radius
+    ``target_radius`` [m] in the current orbit plane, ``v_go = sqrt(mu r_t) / |r| i_t - v`` (the target
+    circle's angular momentum, zero radial rate), and the radial and downrange unit vectors ``i_r = r/|r|``,
+    ``i_t = i_h x i_r`` (``i_h`` along ``r x v``)."""
     rn = safe_norm(r)
     i_r = r / jnp.where(rn > 0, rn, 1.0)
     i_h = safe_unit(jnp.cross(r, v))
-    i_t = jnp.cross(i_h, i_r)  # downrange horizontal, in the orbit plane
+    i_t = jnp.cross(i_h, i_r)
+    return jnp.sqrt(mu * target_radius) / rn * i_t - v, i_r, i_t
+
+
+def velocity_required_steering(r, v, gravity, mu, mass, target_radius, thrust, isp, min_time_to_go):
+    """Explicit velocity-required steering into a circular orbit of radius ``target_radius`` [m] in the
+    current orbit plane. ECI position ``r`` [m], velocity ``v`` [m/s], gravitational acceleration
+    ``gravity`` [m/s^2], ``mu`` [m^3/s^2], ``mass`` [kg], vacuum ``thrust`` at the commanded throttle [N],
+    ``isp`` [s]. Returns ``(v_go, direction, t_go)``: the velocity to be gained [m/s] (ECI), the unit thrust
+    direction (ECI) and the time to go [s]. See :class:`VelocityRequired` for the law."""
+    v_go, i_r, i_t = circle_velocity_to_be_gained(r, v, mu, target_radius)
+    rn = safe_norm(r)
     v_r = jnp.dot(v, i_r)
-    v_t = jnp.dot(v, i_t)  # v = v_r i_r + v_t i_t
-    v_h_req = jnp.sqrt(mu * target_radius) / rn  # angular momentum of the target circle
-    a_thrust = jnp.maximum(thrust / mass, 1e-9)
-    t_go = jnp.maximum(v_h_req - v_t, 0.0) / a_thrust
-    tau = jnp.maximum(2.0 * t_go / 3.0, radial_time_constant)
-    v_r_req = -(rn - target_radius) / tau
-    v_go = (v_h_req + v_go_cutoff) * i_t + v_r_req * i_r - v
-    a_r = (8.0 / 3.0) * (v_r_req - v_r) / tau
+    v_t = jnp.dot(v, i_t)
+    t_go = rocket_time_to_go(safe_norm(v_go), mass, thrust, isp)
+    big_t = jnp.maximum(t_go, min_time_to_go)
+    a_thrust = thrust / mass
+    a_r = -6.0 * (rn - target_radius) / big_t**2 - 4.0 * v_r / big_t
     g_eff = gravity + (v_t * v_t / rn) * i_r  # gravity less centrifugal
-    g_eff_r = jnp.dot(g_eff, i_r)
-    g_eff_t = jnp.dot(g_eff, i_t)
-    sin_theta = jnp.clip((a_r - g_eff_r) / a_thrust, -_MAX_RADIAL_FRACTION, _MAX_RADIAL_FRACTION)
+    sin_theta = jnp.clip((a_r - jnp.dot(g_eff, i_r)) / a_thrust, -_MAX_RADIAL_FRACTION, _MAX_RADIAL_FRACTION)
     cos_theta = jnp.sqrt(1.0 - sin_theta**2)
-    i_go = safe_unit(v_go - jnp.dot(v_go, i_r) * i_r)  # +-i_t: the horizontal velocity to be gained
-    direction = safe_unit(cos_theta * i_go + sin_theta * i_r - (g_eff_t / a_thrust) * i_t)
+    direction = safe_unit((cos_theta - jnp.dot(g_eff, i_t) / a_thrust) * i_t + sin_theta * i_r)
     return v_go, direction, t_go
 
 
+def _steering_command(nav, direction, throttle, v_go, t_go, converged=1.0):
+    """The :class:`GuidanceCommand` of a thrust ``direction`` (ECI, unit; zero roll about it in local NED)."""
+    pitch, yaw = steering_angles(nav.q_eci_ned, direction)
+    return GuidanceCommand(
+        attitude_from_euler(nav.q_eci_ned, jnp.zeros_like(pitch), pitch, yaw), jnp.asarray(throttle, dtype=float),
+        v_go, safe_norm(v_go), t_go, jnp.dot(v_go, direction), pitch, yaw, jnp.asarray(converged, dtype=float),
+    )
+
+
 class VelocityRequired(AbstractGuidance):
-    """Explicit velocity-required steering into a circular orbit of radius ``target_radius`` [m].
+    """Explicit velocity-required steering into a circular orbit of radius ``target_radius`` [m], terminal-safe.
 
     Frames: ECI; ``i_r = r/|r|`` (radial), ``i_h`` along ``r x v`` (orbit normal), ``i_t = i_h x i_r``
     (downrange horizontal). The target is a circle of radius ``r_t = target_radius`` in the *current*
-    orbit plane (the plane is not steered). Velocity required at the current position (explicit
-    velocity-required steering; Battin's velocity to be gained):
+    orbit plane (the plane is not steered). Velocity required at the current position: the circle's
+    angular momentum and zero radial rate, ``v_req = sqrt(mu r_t)/r i_t``; ``v_go = v_req - v`` (output,
+    ECI, in the orbit plane; Battin's velocity to be gained). Time to go from the rocket equation on the
+    whole ``|v_go|`` (:func:`rocket_time_to_go`, with ``throttle thrust`` and ``isp``).
 
-    * horizontal ``v_h,req = sqrt(mu r_t) / r`` (the target circle's angular momentum; ``sqrt(mu/r_t)`` at
-      ``r = r_t``), plus ``v_go_cutoff`` (below);
-    * radial ``v_r,req = -(r - r_t) / tau``, ``tau = max(2 t_go / 3, radial_time_constant)``, with the
-      time to go ``t_go = max(v_h,req - v . i_t, 0) / a_T`` and ``a_T = throttle thrust / m``;
-    * ``v_go = v_req - v`` (output, ECI, in the orbit plane) and ``|v_go|``.
-
-    Thrust direction (body x): ``unit(cos(theta) i_go + sin(theta) i_r - (g_eff . i_t / a_T) i_t)`` with
-    ``i_go = ±i_t`` the direction of the horizontal part of ``v_go``. The radial thrust acceleration
-    ``a_T sin(theta) = a_r - g_eff . i_r`` (``|sin(theta)| <= 0.97``) cancels the apparent gravity
-    ``g_eff = g + ((v . i_t)^2 / r) i_r`` (gravity less centrifugal) and commands
-    ``a_r = (8/3)(v_r,req - v_r) / tau``, so (unsaturated) the radial motion follows ``d v_r/dt = a_r``;
-    the rest of the thrust gains the horizontal velocity (and cancels the small in-plane horizontal
-    gravity of J2). With ``T = 3 tau / 2 = t_go``, ``a_r = -6 (r - r_t)/T^2 - 4 v_r/T``: the
+    Thrust direction (body x): ``unit((cos(theta) - g_eff . i_t / a_T) i_t + sin(theta) i_r)``,
+    ``a_T = throttle thrust / m``: always downrange, so the direction is a continuous function of the state
+    (no sign flips). The radial thrust acceleration ``a_T sin(theta) = a_r - g_eff . i_r``
+    (``|sin(theta)| <= 0.97``) cancels the apparent gravity ``g_eff = g + ((v . i_t)^2 / r) i_r`` and
+    commands ``a_r = -6 (r - r_t)/T^2 - 4 v_r/T`` with ``T = max(t_go, min_time_to_go)``: the
     linear-acceleration terminal law (Cherry's E-guidance) that brings the radius error and the radial
-    rate to zero together at burn-out (both vanish like ``T^2`` and ``T``); ``radial_time_constant`` [s]
-    floors ``tau`` in the last seconds, where the terminal gains would grow without bound. Roll: zero
-    about body x, relative to the local NED frame (:func:`attitude_along`).
+    rate to zero together at burn-out.
 
-    Cut-off: the executive stops the engine when ``|v_go|`` falls to a small value ``v_c`` (say 1-5
-    m/s). Each m/s of horizontal velocity missing at cut-off lowers the far apsis by about
-    ``4 r_t / v_circ`` (≈ 3.4 km per m/s at 185 km), so ``v_go_cutoff`` [m/s] aims the horizontal required
-    velocity that much beyond the circle: set it equal to ``v_c`` and ``|v_go| = v_c`` when the orbit is on
-    target. With it, thrust-to-weight 0.5-1, starts at 150-180 km, 6.0-6.5 km/s Earth-relative and
-    flight-path angles of -1 to +1 deg end with both apsides within 1.5 km of ``r_t`` (J2 gravity; see
-    tests/test_guidance.py). It misses where the radial demand saturates for most of the burn (a large
-    altitude deficit and a short burn, e.g. 45 km below at thrust-to-weight 1).
+    Terminal phase: the gains grow like ``1/T^2``, so the mission freezes the steering a few seconds before
+    cut-off: an event on ``guidance.t_go`` falling through a few seconds selects
+    :class:`TerminalVelocityRequired` with ``q_eci_ref = "event_attitude"`` (this law's attitude at the
+    event), which cuts off on the single, monotone crossing ``guidance.v_go_axial`` (= ``v_go . body x``)
+    falling through zero. ``min_time_to_go`` [s] only guards the formula (it is inactive above the freeze).
+    Roll: zero about body x relative to the local NED frame. Outputs: ``v_go``, ``|v_go|``, ``t_go``,
+    ``v_go_axial``, the steering angles ``pitch``/``yaw`` of body x in local NED.
 
     References: R. H. Battin, *An Introduction to the Mathematics and Methods of Astrodynamics*, rev. ed.
     (AIAA, 1999), velocity-to-be-gained guidance; G. W. Cherry, "A General, Explicit, Optimizing Guidance
-    Law for Rocket-Propelled Spaceflight", AIAA Paper 64-638 (1964).
+    Law for Rocket-Propelled Spaceflight", AIAA Paper 64-638 (1964); the terminal freeze as in Saturn's
+    IGM (D. C. Chandler & I. E. Smith, "Development of the Iterative Guidance Mode with its Application to
+    Various Vehicles and Missions", J. Spacecraft 4 (1967) 898).
     """
 
     target_radius: jnp.ndarray = _param()  # radius of the circular target orbit [m]
     thrust: jnp.ndarray = _param()  # vacuum thrust the flight software assumes at full throttle [N]
-    radial_time_constant: jnp.ndarray = _param(2.0)  # floor of the radial time constant tau [s]
-    v_go_cutoff: jnp.ndarray = _param(0.0)  # |v_go| at which the executive cuts off [m/s]
+    isp: jnp.ndarray = _param()  # vacuum specific impulse the flight software assumes [s]
+    min_time_to_go: jnp.ndarray = _param(1.0)  # floor of T in the radial law (inactive above the freeze) [s]
     throttle: jnp.ndarray = _param(1.0)  # [-]
 
     def __check_init__(self):
         check_positive("VelocityRequired.target_radius", self.target_radius)
         check_positive("VelocityRequired.thrust", self.thrust)
-        check_positive("VelocityRequired.radial_time_constant", self.radial_time_constant)
-        check_positive("VelocityRequired.v_go_cutoff", self.v_go_cutoff, allow_zero=True)
-        check_positive("VelocityRequired.throttle", self.throttle, allow_zero=True)
+        check_positive("VelocityRequired.isp", self.isp)
+        check_positive("VelocityRequired.min_time_to_go", self.min_time_to_go)
+        check_positive("VelocityRequired.throttle", self.throttle)
 
     def __call__(self, nav):
-        v_go, direction, _ = velocity_required_steering(
+        v_go, direction, t_go = velocity_required_steering(
             nav.r_eci, nav.v_eci, nav.gravity_eci, nav.mu, nav.mass, self.target_radius,
-            self.throttle * self.thrust, self.radial_time_constant, self.v_go_cutoff,
+            self.throttle * self.thrust, self.isp, self.min_time_to_go,
         )
-        return attitude_command(attitude_along(nav.q_eci_ned, direction), self.throttle, v_go)
+        return _steering_command(nav, direction, self.throttle, v_go, t_go)
+
+
+class TerminalVelocityRequired(AbstractGuidance):
+    """Terminal phase of :class:`VelocityRequired`: the attitude frozen in ECI, the cut-off quantities live.
+
+    ``q_eci_body = q_eci_ref`` (in a deck ``q_eci_ref = "event_attitude"``: the attitude at t⁻ of the
+    selecting event, so the command is continuous there). Outputs as :class:`VelocityRequired`: the same
+    ``v_go = sqrt(mu r_t)/r i_t - v`` [m/s] (ECI), ``t_go`` [s] from the rocket equation on ``|v_go|``, and
+    ``v_go_axial = v_go . x_body`` [m/s]. With the thrust along the frozen ``x_body``, ``v_go_axial``
+    falls at about the thrust acceleration: the cut-off criterion ``guidance.v_go_axial`` falling through 0
+    is a single, monotone crossing, aimed at the target itself (no offset), where the velocity along the
+    thrust axis equals the required one. Reference: as :class:`VelocityRequired` (IGM's terminal freeze).
+    """
+
+    q_eci_ref: jnp.ndarray = _param()  # frozen attitude (body -> ECI), (4,)
+    target_radius: jnp.ndarray = _param()  # [m]
+    thrust: jnp.ndarray = _param()  # [N]
+    isp: jnp.ndarray = _param()  # [s]
+    throttle: jnp.ndarray = _param(1.0)  # [-]
+
+    def __check_init__(self):
+        check_unit_quaternion("TerminalVelocityRequired.q_eci_ref", self.q_eci_ref)
+        check_positive("TerminalVelocityRequired.target_radius", self.target_radius)
+        check_positive("TerminalVelocityRequired.thrust", self.thrust)
+        check_positive("TerminalVelocityRequired.isp", self.isp)
+        check_positive("TerminalVelocityRequired.throttle", self.throttle)
+
+    def __call__(self, nav):
+        v_go, _, _ = circle_velocity_to_be_gained(nav.r_eci, nav.v_eci, nav.mu, self.target_radius)
+        t_go = rocket_time_to_go(safe_norm(v_go), nav.mass, self.throttle * self.thrust, self.isp)
+        axis = rotate(self.q_eci_ref, jnp.array([1.0, 0.0, 0.0]))
+        pitch, yaw = steering_angles(nav.q_eci_ned, axis)
+        return GuidanceCommand(self.q_eci_ref, self.throttle, v_go, safe_norm(v_go), t_go, jnp.dot(v_go, axis),
+                               pitch, yaw, jnp.ones(()))
 
 
 class NullGuidance(AbstractGuidance):

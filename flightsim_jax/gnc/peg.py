@@ -1,0 +1,186 @@
+"""Iterative explicit ascent guidance: linear-tangent steering with a time-to-go iteration over the remaining
+stages (Space Shuttle PEG / UPFG), stateless per vector-field evaluation.
+
+Frames and units: ECI, SI. ``i_h = unit(r x v)`` is the current orbit normal; the target lies in the current
+orbit plane (the plane is not steered). Time is measured from *now* (the evaluation instant).
+
+The thrust of the remaining burn is a sequence of constant-thrust, constant-Isp stages: stage ``i`` burns
+from ``m0_i`` (the navigated mass for the burning stage, ``ignition_mass[i]`` for later ones) down to at most
+``burnout_mass[i]``; the last stage burns as long as needed. Its acceleration ``a(s) = v_e / (tau - s)``,
+``tau = m0 v_e / F``, gives the thrust integrals (moments of ``a`` over the remaining burn, ``s`` = time from
+now) ``L = ∫a``, ``J = ∫a s``, ``M2 = ∫a s²``, and ``S = L t_go - J``, ``Q = t_go J - M2``, each stage in
+closed form: with ``l = -v_e ln(1 - t/tau)``, ``j = tau l - v_e t``, ``k = tau j - v_e t²/2`` over a stage of
+duration ``t`` starting at ``T``: ``L += l``, ``J += j + T l``, ``M2 += k + 2 T j + T² l``.
+
+Steering ``u(s) = unit(lambda + lambda_dot (s - J/L))``: ``lambda = unit(v_go)`` gains the velocity,
+``lambda_dot = (r_go - S lambda) / (Q - S J / L)`` the position; the downrange component of ``r_go`` is free
+(set so that ``lambda . r_go = S``, i.e. ``lambda_dot ⟂ lambda``), so only the radius is constrained. The
+command is ``u(0) = unit(lambda - lambda_dot J/L)``. Gravity over the burn: the linear interpolation between the
+current gravity and the gravity at the predicted burn-out point (point mass ``mu``):
+``v_grav = t_go (g0 + g1)/2``, ``r_grav = t_go² (g0/3 + g1/6)``.
+
+The UPFG cycle (Jaggers 1977; the PEGAS implementation) is: v_go -> stage burn times (rocket equation,
+t_go) -> thrust integrals -> steering -> predicted burn-out state ``r_p = r + v t_go + r_grav + r_go``,
+``v_p = v + v_grav + lambda (L - |lambda_dot|² (M2 - J²/L)/2)`` (the turning loss to second order) -> target
+at the predicted point (``r_d = r_t unit(r_p in plane)``, ``v_d = V (sin(gamma) i_r,d + cos(gamma) i_t,d)``) ->
+``v_go += v_d - v_p``. Flight software runs one cycle per guidance cycle and carries v_go over; here the model
+is stateless (a pure function of the navigated state, so ``jit``/``vmap``/``grad`` see one smooth function
+and the integrator no discrete state): every evaluation runs ``passes`` cycles from a cold start,
+``v_go = v_d(at the current position direction) - v``. See :class:`AscentGuidance` for why and how many.
+
+References: R. F. Jaggers, "An Explicit Solution to the Exoatmospheric Powered Flight Guidance and
+Trajectory Optimization Problem for Rocket Propelled Vehicles", AIAA Paper 77-1051 (1977); "Space Shuttle
+Orbiter Operational Level C Functional Subsystem Software Requirements: Guidance, Navigation and Control,
+Part A: Entry through Landing/Ascent", Rockwell STS 83-0001 (UPFG); PEGAS (github.com/Noiredd/PEGAS,
+``unifiedPoweredFlightGuidance.m``); A. E. Bryson & Y.-C. Ho, *Applied Optimal Control* (1975), §2.7 (the
+linear tangent law).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .._checks import InputError, check_positive
+from .._math.quaternion import safe_norm, safe_unit
+from ..vehicle.propulsion import G0
+from ._base import AbstractGuidance
+from .guidance import _param, _steering_command
+
+
+def stage_burns(dv, mass, stage, thrust, isp, ignition_mass, burnout_mass):
+    """Burn time [s] of each stage, ``(n,)``, to gain ``dv`` [m/s] from now (the rocket equation, stage by
+    stage): stages before ``stage`` 0, the burning stage from ``mass`` [kg], each stage up to its burn-out mass
+    at most, the last as long as needed. Also returns ``(v_e, tau, l)``: exhaust speeds [m/s], ``tau = m0 v_e
+    / F`` [s] and the velocity each stage gains [m/s]."""
+    n = thrust.shape[0]
+    idx = jnp.arange(n)
+    active = idx >= stage
+    ve = isp * G0
+    m0 = jnp.where(idx == stage, mass, ignition_mass)
+    full = jnp.where(active, ve * jnp.log(jnp.maximum(m0 / burnout_mass, 1.0)), 0.0)
+    before = jnp.cumsum(full) - full
+    left = jnp.maximum(dv - before, 0.0)
+    gained = jnp.where(active, jnp.where(idx == n - 1, left, jnp.minimum(left, full)), 0.0)
+    tau = m0 * ve / thrust
+    return tau * -jnp.expm1(-gained / ve), ve, tau, gained
+
+
+def thrust_integrals(t, ve, tau, gained):
+    """``(t_go, L, J, M2)``: total burn time [s] and the moments ``∫a``, ``∫a s``, ``∫a s²`` of the thrust
+    acceleration over the stages' burn times ``t`` (module docstring)."""
+    start = jnp.cumsum(t) - t
+    j = tau * gained - ve * t
+    k = tau * j - 0.5 * ve * t * t
+    big_l = jnp.sum(gained)
+    big_j = jnp.sum(j + start * gained)
+    m2 = jnp.sum(k + 2.0 * start * j + start * start * gained)
+    return jnp.sum(t), big_l, big_j, m2
+
+
+def _point_gravity(mu, x):
+    rn = safe_norm(x)
+    return -mu * x / rn**3
+
+
+def _target(r_p, i_h, target_radius, target_speed, gamma):
+    i_x = safe_unit(r_p - jnp.dot(r_p, i_h) * i_h)
+    i_z = jnp.cross(i_h, i_x)
+    return target_radius * i_x, target_speed * (jnp.sin(gamma) * i_x + jnp.cos(gamma) * i_z), i_z
+
+
+def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target_radius, target_speed, gamma,
+         passes):
+    """Stateless UPFG (module docstring): ``passes`` cycles from a cold start.
+
+    Returns a dict: ``direction`` (unit thrust direction now, ECI), ``v_go`` [m/s] (ECI), ``t_go`` [s] and
+    ``t_go_history`` (``(passes + 1,)``: the cold-start estimate, then after each cycle) [s].
+    """
+    i_h = safe_unit(jnp.cross(r, v))
+    g0 = _point_gravity(mu, r)
+    r_d, v_d, i_z = _target(r, i_h, target_radius, target_speed, gamma)
+    v_go = v_d - v
+    burns = lambda dv: stage_burns(dv, mass, stage, thrust, isp, ignition_mass, burnout_mass)  # noqa: E731
+
+    def cycle(carry, _):
+        v_go, r_d, i_z = carry
+        t, ve, tau, gained = burns(safe_norm(v_go))
+        t_go, big_l, big_j, m2 = thrust_integrals(t, ve, tau, gained)
+        big_s = big_l * t_go - big_j
+        big_q = t_go * big_j - m2
+        lam = safe_unit(v_go)
+        g1 = _point_gravity(mu, r_d)
+        v_grav = t_go * 0.5 * (g0 + g1)
+        r_grav = t_go * t_go * (g0 / 3.0 + g1 / 6.0)
+        r_go = r_d - (r + v * t_go + r_grav)
+        r_go = r_go + (big_s - jnp.dot(lam, r_go)) / jnp.dot(lam, i_z) * i_z  # downrange free: lam . r_go = S
+        lam_dot = (r_go - big_s * lam) / (big_q - big_s * big_j / big_l)
+        direction = safe_unit(lam - lam_dot * big_j / big_l)
+        v_thrust = lam * (big_l - 0.5 * jnp.dot(lam_dot, lam_dot) * (m2 - big_j**2 / big_l))
+        v_p = v + v_grav + v_thrust
+        r_p = r + v * t_go + r_grav + r_go
+        r_d, v_d, i_z = _target(r_p, i_h, target_radius, target_speed, gamma)
+        return (v_go + (v_d - v_p), r_d, i_z), (t_go, direction)
+
+    (v_go, _, _), (t_gos, directions) = jax.lax.scan(cycle, (v_go, r_d, i_z), None, length=passes)
+    t_go = thrust_integrals(*burns(safe_norm(v_go)))[0]
+    return dict(direction=directions[-1], v_go=v_go, t_go=t_go, t_go_history=jnp.concatenate([t_gos, t_go[None]]))
+
+
+class AscentGuidance(AbstractGuidance):
+    """Iterative explicit ascent guidance (PEG/UPFG linear-tangent steering, module docstring) to insertion at
+    radius ``target_radius`` [m], speed ``target_speed`` [m/s] and flight-path angle
+    ``target_flight_path_angle`` [rad] (inertial, above the local horizontal) in the current orbit plane.
+
+    The remaining stages are inputs (the values the flight software assumes; set them at events as the
+    vehicle stages): vacuum ``thrust`` [N], ``isp`` [s], ``ignition_mass`` [kg] (mass at ignition, after the
+    jettison below; unused for the burning stage, whose mass is navigated) and ``burnout_mass`` [kg], all
+    ``(n,)``; ``stage`` is the index of the burning stage.
+
+    Stateless by choice: each evaluation runs ``passes`` UPFG cycles from a cold start (v_go to the target
+    velocity at the current radius direction). A carried v_go would be a discrete state updated between
+    integrator steps (DESIGN 8's sampled-data machinery) and the guidance would no longer be one smooth
+    function of the state; a cold start from the same cheap guess at every evaluation is, and it converges
+    from mid-burn in 3 passes (t_go to well below 0.1 s, tests/test_ascent_guidance.py), so the default
+    ``passes = 3`` costs three cheap cycles per evaluation. ``converged`` is 1 when the last cycle changed
+    t_go by less than ``tolerance`` [s].
+
+    Terminal: ``lambda_dot`` grows like ``1/t_go`` as the position constraint tightens; a mission ends
+    the law before its last seconds (the bundled deck hands the last stage to :class:`VelocityRequired`,
+    whose own terminal phase is frozen; or freeze on ``guidance.t_go`` as that law does).
+    Outputs: ``v_go``, ``t_go``, ``v_go_axial``, ``pitch``/``yaw`` of body x in local NED, ``converged``.
+    References: module docstring.
+    """
+
+    target_radius: jnp.ndarray = _param()  # [m]
+    target_speed: jnp.ndarray = _param()  # [m/s]
+    thrust: jnp.ndarray = _param()  # vacuum thrust of each remaining stage [N], (n,)
+    isp: jnp.ndarray = _param()  # vacuum Isp of each stage [s], (n,)
+    ignition_mass: jnp.ndarray = _param()  # mass at each stage's ignition [kg], (n,)
+    burnout_mass: jnp.ndarray = _param()  # mass at each stage's burn-out [kg], (n,)
+    target_flight_path_angle: jnp.ndarray = _param(0.0)  # [rad]
+    stage: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(0))  # burning stage index [-]
+    tolerance: jnp.ndarray = _param(0.1)  # t_go change that counts as converged [s]
+    throttle: jnp.ndarray = _param(1.0)  # [-]
+    passes: int = eqx.field(static=True, default=3)  # UPFG cycles per evaluation
+
+    def __check_init__(self):
+        shape = jnp.shape(self.thrust)
+        if len(shape) != 1 or shape[0] < 1:
+            raise InputError(f"AscentGuidance.thrust: expected a 1-D array over the stages, got shape {shape}")
+        for name in ("isp", "ignition_mass", "burnout_mass"):
+            if jnp.shape(getattr(self, name)) != shape:
+                raise InputError(f"AscentGuidance.{name}: expected shape {shape} (one per stage), "
+                                 f"got {jnp.shape(getattr(self, name))}")
+        for name in ("target_radius", "target_speed", "thrust", "isp", "ignition_mass", "burnout_mass", "tolerance",
+                     "throttle"):
+            check_positive(f"AscentGuidance.{name}", getattr(self, name))
+        if not isinstance(self.passes, int) or self.passes < 1:
+            raise InputError(f"AscentGuidance.passes: expected an integer >= 1, got {self.passes!r}")
+
+    def __call__(self, nav):
+        out = upfg(nav.r_eci, nav.v_eci, nav.mu, nav.mass, self.stage, self.throttle * self.thrust, self.isp,
+                   self.ignition_mass, self.burnout_mass, self.target_radius, self.target_speed,
+                   self.target_flight_path_angle, self.passes)
+        hist = out["t_go_history"]
+        converged = jnp.abs(hist[-1] - hist[-2]) < self.tolerance
+        return _steering_command(nav, out["direction"], self.throttle, out["v_go"], out["t_go"], converged)
