@@ -46,8 +46,17 @@ class ExponentialAtmosphere(AbstractAtmosphere):
 
 
 class US1976Atmosphere(AbstractAtmosphere):
-    """U.S. Standard Atmosphere 1976 (NOAA-S/T 76-1562), 0-1000 km. No parameters."""
+    """U.S. Standard Atmosphere 1976 (NOAA-S/T 76-1562), 0-1000 km.
+
+    ``density_scale`` [-] multiplies the standard's density (pressure, temperature and speed of sound are
+    the standard's): a density dispersion of a Monte Carlo study (1 = the standard).
+    """
+
+    density_scale: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(1.0))  # [-]
+
+    def __check_init__(self):
+        check_positive("US1976Atmosphere.density_scale", self.density_scale)
 
     def __call__(self, altitude):
         t, p, rho, a = us1976_properties(altitude)
-        return AtmosphereOut(rho, p, t, a)
+        return AtmosphereOut(self.density_scale * rho, p, t, a)
