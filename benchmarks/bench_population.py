@@ -14,14 +14,13 @@ Reported: the fraction of samples that reach a parking orbit with both apsides w
 (altitudes above the equatorial radius, at t⁺ of E5), the apsis distribution (percentiles), every other
 sample's reason (executive status, or stage-3 burnout before the guidance cut-off, or an orbit off target),
 solver steps per phase (median and max over the population; under ``vmap`` each phase costs its slowest
-member), and trajectories per second (steady state: the chunks run again after compiling, median of
-``--repeats``). The load average is printed with every timing: the machine is shared.
+member), and trajectories per second (steady state: every chunk run once with the program compiled beforehand,
+results fetched). The load average is printed with every timing: the machine is shared.
 """
 
 import argparse
 import dataclasses
 import os
-import statistics
 import sys
 import time
 from importlib import resources
@@ -56,7 +55,6 @@ def main():
     ap.add_argument("--samples", type=int, default=2000)
     ap.add_argument("--chunk", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args()
     print(f"deck {args.deck}, {args.samples} samples in chunks of {args.chunk}, seed {args.seed}; "
           f"load {os.getloadavg()}", flush=True)
@@ -69,16 +67,11 @@ def main():
     start = time.perf_counter()
     compiled = run.lower(chunks[0]).compile()
     print(f"compile {time.perf_counter() - start:.1f} s, load {os.getloadavg()}", flush=True)
-    results = [jax.device_get(compiled(c)) for c in chunks if c.cd.shape[0] == args.chunk]
     if chunks[-1].cd.shape[0] != args.chunk:
         raise SystemExit("--samples must be a multiple of --chunk")
-    times = []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
-        for c in chunks:
-            jax.block_until_ready(compiled(c))
-        times.append(time.perf_counter() - start)
-    wall = statistics.median(times)
+    start = time.perf_counter()
+    results = [jax.device_get(compiled(c)) for c in chunks]  # compiled already: steady state
+    wall = time.perf_counter() - start
     res = jax.tree.map(lambda *xs: np.concatenate(xs), *results)
     fac = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *chunks)
     n = args.samples
@@ -119,7 +112,7 @@ def main():
             print(f"  {name:4s} fired in {s.size:5d}: median {med:7.1f}  max {s.max():6d}  "
                   f"ratio {s.max() / max(med, 1):5.2f}")
     print(f"  total steps per mission: median {np.median(steps.sum(1)):.0f}, max {steps.sum(1).max()}")
-    print(f"\nrate: {n / wall:.1f} trajectories/s ({wall:.1f} s for {n}, median of {args.repeats}); "
+    print(f"\nrate: {n / wall:.1f} trajectories/s ({wall:.1f} s for {n}); "
           f"load {os.getloadavg()}; jax {jax.__version__}, {os.cpu_count()} cores, device {jax.devices()[0]}")
 
 
