@@ -66,6 +66,7 @@ from flightsim_jax.environment import (
 from flightsim_jax.environment.earth import ecef_from_eci, eci_from_ecef, omega_eci, q_ecef_ned, q_eci_ecef
 from flightsim_jax.environment.gravity import zonal_potential
 from flightsim_jax.gnc import (
+    AscentGuidance,
     ConstantAttitude,
     GuidanceCommand,
     LinearTangent,
@@ -75,6 +76,7 @@ from flightsim_jax.gnc import (
     NullSensors,
     PitchOver,
     PitchProgram,
+    TerminalVelocityRequired,
     VelocityRequired,
     VerticalRise,
     ZeroLift,
@@ -308,8 +310,17 @@ REGISTRY = [
                        yaw=a(1.5), t_ref=a(0.0), throttle=a(1.0)),
           _guidance_call, NAV),
     Entry("guidance-velocityrequired",
-          VelocityRequired(target_radius=a(6.56e6), thrust=a(2.5e4), radial_time_constant=a(2.0), v_go_cutoff=a(1.0),
+          VelocityRequired(target_radius=a(6.56e6), thrust=a(2.5e4), isp=a(310.0), min_time_to_go=a(1.0),
                            throttle=a(1.0)),
+          _guidance_call, NAV),
+    Entry("guidance-terminalvelocityrequired",
+          TerminalVelocityRequired(q_eci_ref=Q_LAUNCH, target_radius=a(6.56e6), thrust=a(2.5e4), isp=a(310.0),
+                                   throttle=a(1.0)),
+          _guidance_call, NAV),
+    Entry("guidance-ascent",
+          AscentGuidance(target_radius=a(6.5631e6), target_speed=a(7793.0), thrust=a([3.0e4, 8.0e3]),
+                         isp=a([290.0, 320.0]), ignition_mass=a([1000.0, 400.0]), burnout_mass=a([500.0, 150.0]),
+                         target_flight_path_angle=a(0.01), stage=jnp.asarray(0)),
           _guidance_call, NAV),
     Entry("control-null", NullControl(), _control_call, (CMD, NAV)),
     # kinematics
