@@ -37,6 +37,7 @@ from flightsim_jax.gnc import (  # noqa: E402
     Navigation,
     PitchOver,
     PitchProgram,
+    TerminalVelocityRequired,
     VelocityRequired,
     VerticalRise,
     ZeroLift,
@@ -208,12 +209,12 @@ def test_velocity_required_geometry():
     y = initial_state(EARTH, latitude_deg=0.0, longitude_deg=0.0, altitude_m=185e3, mass_kg=1e4,
                       velocity_ned=jnp.zeros(3))
     y = eqx.tree_at(lambda s: s.v, y, jnp.array([0.0, v_circ, 0.0]))
-    cmd = VelocityRequired(target_radius=r_t, thrust=1e5)(navigation(y, 0.0, gravity=PointMassGravity()))
+    cmd = VelocityRequired(target_radius=r_t, thrust=1e5, isp=300.0)(navigation(y, 0.0, gravity=PointMassGravity()))
     np.testing.assert_allclose(cmd.v_go, 0.0, atol=1e-8)
     assert np.all(np.isfinite(cmd.q_eci_body))
-    # below the target, slow: v_go in the orbit plane, thrust above the horizon and downrange
-    nav = make_nav(altitude=175e3, speed=6500.0, gamma_deg=0.5, heading_deg=90.0, mass=15e3)
-    cmd = VelocityRequired(target_radius=r_t, thrust=1e5, v_go_cutoff=2.0)(nav)
+    # below the target (~10 km: unsaturated), slow: v_go in the orbit plane, thrust above the horizon and downrange
+    nav = make_nav(altitude=180e3, speed=6500.0, gamma_deg=0.5, heading_deg=90.0, mass=15e3)
+    cmd = VelocityRequired(target_radius=r_t, thrust=1e5, isp=300.0)(nav)
     h = np.cross(nav.r_eci, nav.v_eci)
     np.testing.assert_allclose(np.dot(cmd.v_go, h) / np.linalg.norm(h), 0.0, atol=1e-9)
     np.testing.assert_allclose(cmd.v_go_magnitude, np.linalg.norm(cmd.v_go), rtol=1e-14)
@@ -223,7 +224,7 @@ def test_velocity_required_geometry():
     np.testing.assert_allclose(np.dot(bx, h) / np.linalg.norm(h), 0.0, atol=1e-12)  # thrust in the plane
     # far below the target the radial thrust fraction saturates at 0.97
     nav = make_nav(altitude=120e3, speed=6500.0, gamma_deg=0.0, heading_deg=90.0, mass=15e3)
-    bx = body_axes(VelocityRequired(target_radius=r_t, thrust=1e5)(nav))[0]
+    bx = body_axes(VelocityRequired(target_radius=r_t, thrust=1e5, isp=300.0)(nav))[0]
     np.testing.assert_allclose(np.dot(bx, nav.r_eci) / np.linalg.norm(nav.r_eci), 0.97, atol=1e-3)
     np.testing.assert_allclose(np.dot(body_axes(cmd)[1], ned_axes(nav)[2]), 0.0, atol=1e-14)  # zero roll
 
@@ -233,41 +234,66 @@ def test_velocity_required_geometry():
 TARGET_RADIUS = WGS84_A + 185e3  # [m]
 
 
-@pytest.fixture(scope="module")
-def injections():
-    """Third-stage burns into a 185 km circle from 165 km, 6.5 km/s Earth-relative, 0.5 deg climb."""
+def _inject(thrust_to_weight, freeze=2.0):
+    """A third-stage burn into the 185 km circle from 165 km, 6.5 km/s Earth-relative, 0.5 deg climb: velocity
+    required steering until t_go falls to ``freeze`` [s], then the frozen terminal phase until v_go along the
+    frozen thrust axis falls to zero (two event-terminated solves, as the bundled deck's E4 -> F5 -> E5)."""
     mass0, isp = 20e3, 320.0
     y0 = initial_state(EARTH, latitude_deg=5.0, longitude_deg=0.0, altitude_m=165e3, mass_kg=mass0, speed=6500.0,
                        flight_path_angle_deg=0.5, heading_deg=90.0)
-    results = {}
-    for thrust_to_weight, v_go_cutoff in ((0.5, 2.0), (1.0, 2.0), (0.7, 0.0)):
-        thrust = thrust_to_weight * mass0 * 9.5  # weight at altitude
-        models = Models(
-            earth=EARTH, gravity=GRAVITY,
-            guidance=VelocityRequired(target_radius=TARGET_RADIUS, thrust=thrust, v_go_cutoff=v_go_cutoff),
-            propulsion=RocketEngine(jnp.asarray(thrust), jnp.asarray(isp)),
-            mass=RigidMass(jnp.eye(3) * 1e4, jnp.asarray(6e3)), rotational=ThreeDOFAttitude(),
-        )
-        sol = fs.simulate(models, y0, 1000.0, outputs=("guidance.v_go_magnitude",),
-                          stop=criterion("guidance.v_go_magnitude", 2.0, "falling", scale=100.0))
-        el = orbital_elements(sol.y_final.r, sol.y_final.v, GRAVITY.mu())
-        results[(thrust_to_weight, v_go_cutoff)] = dict(
-            status=int(sol.status), t=float(sol.t_final), mass=float(sol.y_final.m),
-            periapsis=float(el["periapsis_radius"]) - TARGET_RADIUS,
-            apoapsis=float(el["apoapsis_radius"]) - TARGET_RADIUS,
-        )
-    return results
+    thrust = thrust_to_weight * mass0 * 9.5  # weight at altitude
+    steer = VelocityRequired(target_radius=TARGET_RADIUS, thrust=thrust, isp=isp)
+    base = Models(earth=EARTH, gravity=GRAVITY, guidance=steer, propulsion=RocketEngine(jnp.asarray(thrust), jnp.asarray(isp)),
+                  mass=RigidMass(jnp.eye(3) * 1e4, jnp.asarray(6e3)), rotational=ThreeDOFAttitude())
+    sol1 = fs.simulate(base, y0, 1000.0, stop=criterion("guidance.t_go", freeze, "falling", scale=10.0))
+    t1 = sol1.t_final
+    frozen = steer(navigation(sol1.y_final, t1)).q_eci_body
+    terminal = TerminalVelocityRequired(q_eci_ref=frozen, target_radius=TARGET_RADIUS, thrust=thrust, isp=isp)
+    sol2 = fs.simulate(eqx.tree_at(lambda m: m.guidance, base, terminal), sol1.y_final, 1000.0, t0=t1,
+                       stop=criterion("guidance.v_go_axial", 0.0, "falling", scale=10.0))
+    el = orbital_elements(sol2.y_final.r, sol2.y_final.v, GRAVITY.mu())
+    return dict(status=(int(sol1.status), int(sol2.status)), t=float(sol2.t_final), t_freeze=float(t1),
+                mass=float(sol2.y_final.m), periapsis=float(el["periapsis_radius"]) - TARGET_RADIUS,
+                apoapsis=float(el["apoapsis_radius"]) - TARGET_RADIUS)
 
 
-@pytest.mark.parametrize("case", [(0.5, 2.0), (1.0, 2.0), (0.7, 0.0)])
-def test_velocity_required_injection(injections, case):
-    res = injections[case]
-    print(case, res)
-    assert res["status"] == 1  # cut off on |v_go|, not burnout or t1
+@pytest.mark.parametrize("thrust_to_weight", [0.5, 0.7, 1.0])
+def test_velocity_required_injection(thrust_to_weight):
+    """The terminal-safe law with its frozen terminal phase injects on target without any offset: both
+    apsides within 0.3 km of the 185 km circle at thrust-to-weight 0.5-1 (measured: within 0.1 km)."""
+    res = _inject(thrust_to_weight)
+    print(thrust_to_weight, res)
+    assert res["status"] == (1, 1)  # the freeze, then the cut-off: neither t1 nor a failure
     assert res["mass"] > 6e3 + 100.0  # propellant left
-    assert abs(res["periapsis"]) < 10e3 and abs(res["apoapsis"]) < 10e3
-    if case[1] > 0:  # cut-off residual aimed for: on target
-        assert abs(res["periapsis"]) < 3e3 and abs(res["apoapsis"]) < 3e3
+    assert 1.0 < res["t"] - res["t_freeze"] < 3.0  # the frozen phase lasts about the frozen t_go
+    assert abs(res["periapsis"]) < 0.3e3 and abs(res["apoapsis"]) < 0.3e3
+
+
+def test_velocity_required_direction_is_continuous():
+    """The thrust direction is a continuous function of the state where the horizontal shortfall changes sign
+    (the seed law flipped the horizontal thrust by 180 deg there) and the time to go is the rocket equation's
+    burn time for the whole |v_go|, by hand."""
+    r_t = TARGET_RADIUS
+    mu = float(PointMassGravity().mu())
+    v_circ = np.sqrt(mu / r_t)
+    y = initial_state(EARTH, latitude_deg=0.0, longitude_deg=0.0, altitude_m=185e3, mass_kg=1e4,
+                      velocity_ned=jnp.zeros(3))
+    law = VelocityRequired(target_radius=r_t, thrust=1e5, isp=300.0)
+
+    def command(dv_t, v_r=3.0):
+        yy = eqx.tree_at(lambda s: s.v, y, jnp.array([v_r, v_circ + dv_t, 0.0]))
+        return law(navigation(yy, 0.0, gravity=PointMassGravity()))
+
+    below, above = command(-1e-3), command(1e-3)
+    angle = np.arccos(np.clip(np.dot(body_axes(below)[0], body_axes(above)[0]), -1, 1))
+    assert angle < 1e-4  # a flip would be ~pi
+    # rocket equation by hand: |v_go| = sqrt(0.5^2 + 3^2) m/s, m = 1e4 kg, F = 1e5 N, Isp = 300 s
+    cmd = command(-0.5)
+    dv = np.hypot(0.5, 3.0)
+    ve = 300.0 * 9.80665
+    t_hand = 1e4 * ve / 1e5 * (1.0 - np.exp(-dv / ve))
+    np.testing.assert_allclose(float(cmd.v_go_magnitude), dv, rtol=1e-9)
+    np.testing.assert_allclose(float(cmd.t_go), t_hand, rtol=1e-9)
 
 
 # --- registry: vmap and gradients --------------------------------------------------------------
@@ -287,16 +313,19 @@ REGISTRY = {
     "LinearTangent": (LinearTangent(q_eci_ref=Q_REF, a=2.0, b=-0.03, yaw=1.6, t_ref=T0, throttle=0.9), ASCENT_NAV),
     "PitchProgram": (PitchProgram(q_eci_ref=Q_REF, pitch=Table1D([0.0, 10.0, 30.0], [1.5, 1.2, 0.4]), yaw=1.6,
                                   t_ref=T0, throttle=0.9), ASCENT_NAV),
-    "VelocityRequired": (VelocityRequired(target_radius=TARGET_RADIUS, thrust=1.4e5, radial_time_constant=2.0,
-                                          v_go_cutoff=2.0, throttle=0.9), ORBIT_NAV),
+    "VelocityRequired": (VelocityRequired(target_radius=TARGET_RADIUS, thrust=1.4e5, isp=320.0, throttle=0.9),
+                         ORBIT_NAV),
+    "TerminalVelocityRequired": (TerminalVelocityRequired(q_eci_ref=Q_REF, target_radius=TARGET_RADIUS, thrust=1.4e5,
+                                                          isp=320.0, throttle=0.9), ORBIT_NAV),
 }
 W = jnp.asarray(np.random.default_rng(0).normal(size=(3, 3)))
 
 
 def scalar(model, nav):
-    """A scalar of every command output: the attitude (all of C_eci_body), throttle and |v_go|."""
+    """A scalar of every command output: the attitude (all of C_eci_body), throttle, |v_go|, t_go, v_go_axial."""
     cmd = model(nav)
-    return jnp.sum(W * dcm_from_quat(cmd.q_eci_body)) + 0.3 * cmd.throttle + 1e-3 * cmd.v_go_magnitude
+    return (jnp.sum(W * dcm_from_quat(cmd.q_eci_body)) + 0.3 * cmd.throttle + 1e-3 * cmd.v_go_magnitude
+            + 1e-2 * cmd.t_go + 1e-3 * cmd.v_go_axial)
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))

@@ -21,12 +21,12 @@ current gravity and the gravity at the predicted burn-out point (point mass ``mu
 
 The UPFG cycle (Jaggers 1977; the PEGAS implementation) is: v_go -> stage burn times (rocket equation,
 t_go) -> thrust integrals -> steering -> predicted burn-out state ``r_p = r + v t_go + r_grav + r_go``,
-``v_p = v + v_grav + lambda (L - |lambda_dot|² (M2 - J²/L)/2)`` (the turning loss to second order) -> target
+``v_p = v + v_grav + lambda L / sqrt(1 + |lambda_dot|² (M2 - J²/L) / L)`` (the turning loss, second order) -> target
 at the predicted point (``r_d = r_t unit(r_p in plane)``, ``v_d = V (sin(gamma) i_r,d + cos(gamma) i_t,d)``) ->
 ``v_go += v_d - v_p``. Flight software runs one cycle per guidance cycle and carries v_go over; here the model
 is stateless (a pure function of the navigated state, so ``jit``/``vmap``/``grad`` see one smooth function
-and the integrator no discrete state): every evaluation runs ``passes`` cycles from a cold start,
-``v_go = v_d(at the current position direction) - v``. See :class:`AscentGuidance` for why and how many.
+and the integrator no discrete state): every evaluation runs ``passes`` cycles from a cold start. See
+:class:`AscentGuidance` for why, how many and the cold start.
 
 References: R. F. Jaggers, "An Explicit Solution to the Exoatmospheric Powered Flight Guidance and
 Trajectory Optimization Problem for Rocket Propelled Vehicles", AIAA Paper 77-1051 (1977); "Space Shuttle
@@ -97,9 +97,14 @@ def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target
     """
     i_h = safe_unit(jnp.cross(r, v))
     g0 = _point_gravity(mu, r)
-    r_d, v_d, i_z = _target(r, i_h, target_radius, target_speed, gamma)
-    v_go = v_d - v
     burns = lambda dv: stage_burns(dv, mass, stage, thrust, isp, ignition_mass, burnout_mass)  # noqa: E731
+    # cold start: the target velocity at the current radius direction sets a first t_go; the burn-out point
+    # is where the mean of the current and target velocities carries the vehicle in that time; v_go then
+    # includes the gravity loss to it
+    _, v_d, _ = _target(r, i_h, target_radius, target_speed, gamma)
+    t_go = thrust_integrals(*burns(safe_norm(v_d - v)))[0]
+    r_d, v_d, i_z = _target(r + 0.5 * (v + v_d) * t_go, i_h, target_radius, target_speed, gamma)
+    v_go = v_d - v - 0.5 * t_go * (g0 + _point_gravity(mu, r_d))
 
     def cycle(carry, _):
         v_go, r_d, i_z = carry
@@ -115,7 +120,10 @@ def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target
         r_go = r_go + (big_s - jnp.dot(lam, r_go)) / jnp.dot(lam, i_z) * i_z  # downrange free: lam . r_go = S
         lam_dot = (r_go - big_s * lam) / (big_q - big_s * big_j / big_l)
         direction = safe_unit(lam - lam_dot * big_j / big_l)
-        v_thrust = lam * (big_l - 0.5 * jnp.dot(lam_dot, lam_dot) * (m2 - big_j**2 / big_l))
+        # the turning loss, second order in the steering angle, kept positive and bounded for the large
+        # lambda_dot of a far-off first pass: L / sqrt(1 + x) = L (1 - x/2 + ...)
+        spread = jnp.dot(lam_dot, lam_dot) * (m2 - big_j**2 / big_l) / big_l
+        v_thrust = lam * big_l / jnp.sqrt(1.0 + spread)
         v_p = v + v_grav + v_thrust
         r_p = r + v * t_go + r_grav + r_go
         r_d, v_d, i_z = _target(r_p, i_h, target_radius, target_speed, gamma)
@@ -139,10 +147,14 @@ class AscentGuidance(AbstractGuidance):
     Stateless by choice: each evaluation runs ``passes`` UPFG cycles from a cold start (v_go to the target
     velocity at the current radius direction). A carried v_go would be a discrete state updated between
     integrator steps (DESIGN 8's sampled-data machinery) and the guidance would no longer be one smooth
-    function of the state; a cold start from the same cheap guess at every evaluation is, and it converges
-    from mid-burn in 3 passes (t_go to well below 0.1 s, tests/test_ascent_guidance.py), so the default
-    ``passes = 3`` costs three cheap cycles per evaluation. ``converged`` is 1 when the last cycle changed
-    t_go by less than ``tolerance`` [s].
+    function of the state; a cold start from the same cheap guess at every evaluation is (the guess: the
+    target velocity at the current radius direction gives a first t_go, the mean of the current and target
+    velocities over it a first burn-out point and the gravity loss to it). From mid-burn on the deck's stages
+    2-3 it converges in 3 passes to within 6e-4 of the fixed point's t_go (tests/test_ascent_guidance.py),
+    so the default ``passes = 3`` costs three cheap cycles per evaluation; the turning loss is kept bounded
+    (``L / sqrt(1 + x)`` for the second-order ``L (1 - x/2)``) so that a far-off first pass cannot make the
+    iteration oscillate. ``converged`` is 1 when the last pass changed t_go by less than ``tolerance``
+    (relative; PEGAS uses 1e-2).
 
     Terminal: ``lambda_dot`` grows like ``1/t_go`` as the position constraint tightens; a mission ends
     the law before its last seconds (the bundled deck hands the last stage to :class:`VelocityRequired`,
@@ -159,7 +171,7 @@ class AscentGuidance(AbstractGuidance):
     burnout_mass: jnp.ndarray = _param()  # mass at each stage's burn-out [kg], (n,)
     target_flight_path_angle: jnp.ndarray = _param(0.0)  # [rad]
     stage: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(0))  # burning stage index [-]
-    tolerance: jnp.ndarray = _param(0.1)  # t_go change that counts as converged [s]
+    tolerance: jnp.ndarray = _param(1e-3)  # relative t_go change of the last pass that counts as converged [-]
     throttle: jnp.ndarray = _param(1.0)  # [-]
     passes: int = eqx.field(static=True, default=3)  # UPFG cycles per evaluation
 
@@ -182,5 +194,5 @@ class AscentGuidance(AbstractGuidance):
                    self.ignition_mass, self.burnout_mass, self.target_radius, self.target_speed,
                    self.target_flight_path_angle, self.passes)
         hist = out["t_go_history"]
-        converged = jnp.abs(hist[-1] - hist[-2]) < self.tolerance
+        converged = jnp.abs(hist[-1] - hist[-2]) < self.tolerance * jnp.abs(hist[-1])
         return _steering_command(nav, out["direction"], self.throttle, out["v_go"], out["t_go"], converged)
