@@ -176,3 +176,22 @@ def test_iteration_converges_in_three_passes_from_cold_start(state):
     assert err3 < 1.5e-3
     assert ang3 < 6e-4
     assert err1 > 2 * err3
+
+
+def test_bad_stage_tables_refused_before_compile():
+    """Stage tables of different lengths in the deck: an InputError naming the deck field and the model field."""
+    import dataclasses
+    from importlib import resources
+
+    from flightsim_jax._checks import InputError
+    from flightsim_jax.mission.build import build_mission
+    from flightsim_jax.mission.deck import load_deck
+
+    spec = load_deck(resources.files("flightsim_jax").joinpath("missions/four_stage.toml"))
+    events = list(spec.events)
+    e3 = events[2]
+    guidance = e3.inputs["guidance"]
+    bad = dataclasses.replace(guidance, params={**guidance.params, "isp": [302.0]})
+    events[2] = dataclasses.replace(e3, inputs={**e3.inputs, "guidance": bad})
+    with pytest.raises(InputError, match=r"events\[2\] \(E3\)\.guidance.*AscentGuidance\.isp"):
+        build_mission(dataclasses.replace(spec, events=tuple(events)))
