@@ -22,7 +22,7 @@ from flightsim_jax.environment.earth import EllipsoidalEarth, ecef_from_eci, ome
 from flightsim_jax.environment.gravity import J2Gravity  # noqa: E402
 from flightsim_jax._math.quaternion import quat_multiply  # noqa: E402
 from flightsim_jax.executive.trajectory import run_mission  # noqa: E402
-from flightsim_jax.gnc import Navigation, TerminalVelocityRequired  # noqa: E402
+from flightsim_jax.gnc import Navigation, TerminalVelocityRequired, VelocityRequired  # noqa: E402
 from flightsim_jax.mission.build import build_mission  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
 
@@ -109,6 +109,26 @@ def test_cutoff_time_is_exact(ascent):
     accel = 445.0e3 / float(y_e.m)
     print("v_go_axial at cut-off", float(cmd.v_go_axial), "m/s =", float(cmd.v_go_axial) / accel, "s")
     assert abs(float(cmd.v_go_axial)) / accel < 1e-9
+
+
+def test_guidance_command_continuous_at_the_freeze(ascent):
+    """At F5 the executive switches from the steering law to the frozen terminal law: the two laws, rebuilt from
+    the deck's values and evaluated at the logged t⁻ and t⁺ states of sample 0, give the same command (attitude,
+    v_go, t_go, v_go_axial) to rounding."""
+    program, res = ascent
+    kf = _slot(program, res, "F5")
+    t = float(res.log.time[0, kf])
+    y_minus = jax.tree.map(lambda a: jnp.asarray(a[0, kf]), res.log.minus)
+    y_plus = jax.tree.map(lambda a: jnp.asarray(a[0, kf]), res.log.plus)
+    steer = VelocityRequired(target_radius=R_T, thrust=445.0e3, isp=316.0)(_navigation(t, y_minus))
+    frozen = TerminalVelocityRequired(q_eci_ref=y_minus.q, target_radius=R_T, thrust=445.0e3,
+                                      isp=316.0)(_navigation(t, y_plus))
+    np.testing.assert_allclose(np.asarray(steer.q_eci_body), np.asarray(y_minus.q), atol=1e-12)  # the acting attitude
+    np.testing.assert_allclose(np.asarray(frozen.q_eci_body), np.asarray(steer.q_eci_body), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(frozen.v_go), np.asarray(steer.v_go), atol=1e-9)
+    np.testing.assert_allclose(float(frozen.t_go), float(steer.t_go), atol=1e-9)
+    np.testing.assert_allclose(float(frozen.v_go_axial), float(steer.v_go_axial), atol=1e-9)
+    assert abs(float(steer.t_go) - 2.0) < 1e-8  # F5 is where t_go fell through 2 s
 
 
 def test_dispersed_population_reaches_orbit_without_chatter(ascent):
