@@ -5,8 +5,6 @@ Frames and units: ECI, SI. ``i_h = unit(r x v)`` is the current orbit normal; th
 orbit plane (the plane is not steered). Time is measured from *now* (the evaluation instant).
 
 The thrust of the remaining burn is a sequence of constant-thrust, constant-Isp stages: stage ``i`` burns
-from typing import final
-
 from ``m0_i`` (the navigated mass for the burning stage, ``ignition_mass[i]`` for later ones) down to at most
 ``burnout_mass[i]``; the last stage burns as long as needed. Its acceleration ``a(s) = v_e / (tau - s)``,
 ``tau = m0 v_e / F``, gives the thrust integrals (moments of ``a`` over the remaining burn, ``s`` = time from
@@ -37,6 +35,8 @@ Part A: Entry through Landing/Ascent", Rockwell STS 83-0001 (UPFG); PEGAS (githu
 ``unifiedPoweredFlightGuidance.m``); A. E. Bryson & Y.-C. Ho, *Applied Optimal Control* (1975), §2.7 (the
 linear tangent law).
 """
+
+from typing import final
 
 import equinox as eqx
 import jax
