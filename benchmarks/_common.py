@@ -1,7 +1,7 @@
 """Helpers shared by the benchmark scripts: timing, environment report, table rows, the JSON summary line.
 
-Both ``bench_case9.py`` and ``bench_mission.py`` put the checkout on ``sys.path`` and then import this module
-(``benchmarks/`` is the script's own directory, so it is on ``sys.path`` too).
+``bench_case9.py``, ``bench_mission.py`` and ``bench_population.py`` put the checkout on ``sys.path`` and then
+import this module (``benchmarks/`` is the script's own directory, so it is on ``sys.path`` too).
 """
 
 import hashlib
@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 SUMMARY_PREFIX = "BENCH_SUMMARY "
 """Prefix of the one-line JSON summary each benchmark prints last (``grep '^BENCH_SUMMARY '`` to collect runs)."""
@@ -65,6 +66,27 @@ def row_compile(trace_s, compile_s, target=None, width=72):
     extra = "" if target is None else f"   (target < {target:g} s: {'met' if total < target else 'NOT met'})"
     row("compile: trace + lower, XLA compile = total [s]", f"{trace_s:.2f} + {compile_s:.2f} = {total:.2f}{extra}",
         width)
+
+
+def steps_per_phase(event_names, index, steps):
+    """Solver steps of each phase over a batch: ``{event name: dict(fired, median, max)}`` for the phases ending
+    at each event that fired (``index``, ``steps``: the executive's ``log.index`` and ``log.steps``, ``(batch,
+    slots)``; a phase is named by the event that ends it), in event order. Under ``vmap`` a phase slot costs its
+    slowest member's steps."""
+    index, steps = np.asarray(index), np.asarray(steps)
+    out = {}
+    for k, name in enumerate(event_names[1:], start=1):
+        s = steps[index == k]
+        if s.size:
+            out[name] = dict(fired=int(s.size), median=float(np.median(s)), max=int(s.max()))
+    return out
+
+
+def row_steps_per_phase(table, width=72):
+    """Print :func:`steps_per_phase`'s table, one row per phase."""
+    row("solver steps per phase (phase ending at the event): fired in; median / max", "", width)
+    for name, s in table.items():
+        row(f"  {name}", f"{s['fired']:6d}; {s['median']:7.1f} / {s['max']:5d}", width)
 
 
 def source_digest():

@@ -19,7 +19,15 @@ Models, as the library's (read from its sources; references there):
 * Propulsion: ``F = max(F_vac - A_e p, 0)`` along body x, ``mdot = F_vac / (Isp g0)`` (Sutton & Biblarz, eq. 3-21).
 * Mass: staged; propellant = m - burnout mass of the current configuration; jettison drops the burning stage's
   dry mass and any propellant left in it.
-* Guidance (3DOF: body x = commanded thrust direction): :data:`GUIDANCE`, a name -> function table.
+* Guidance (3DOF: body x = commanded thrust direction): :data:`GUIDANCE`, a name -> function table: constant
+  attitude, zero lift, PEG/UPFG ascent (``flightsim_jax/gnc/peg.py``: stateless, ``passes`` cycles from the same
+  cold start at every evaluation), terminal-safe velocity-required steering and its terminal phase with the
+  attitude frozen at the selecting event (``flightsim_jax/gnc/guidance.py``). Each returns the thrust direction,
+  |v_go|, t_go and v_go along the thrust axis (the criteria ``guidance.*`` of the deck).
+* Events: the deck's ordered primaries E1-E10; the ordered secondary F5 (it sets inputs: the terminal freeze) is
+  monitored with E5 and dropped when E5 comes first; R1 and S1 (no inputs) only recorded.
+* Dispersions: :class:`Mission` takes the library's population factors (``disperse_population``) and applies
+  them itself (engine thrust and Isp per stage, dry and propellant masses, C_D table, density).
 * State: ``x = [r_eci (3) [m], v_eci (3) [m/s], m [kg], angle travelled by r [rad]]`` (the library's
   ``angular_rate`` extra, |r x v| / r^2, integrated for the ``orbits`` criterion).
 """
@@ -31,6 +39,7 @@ from importlib import resources
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 import _dopri5
 
@@ -78,14 +87,19 @@ LNRHO_SHIFT = math.log(P_LEVEL[-1] * M0 / (R_STAR * T_LEVEL[-1])) - LNRHO_UP[0]
 
 # --- parameter vector of a phase ------------------------------------------------------------------
 
-P_THRUST, P_ISP, P_EXIT, P_AREA, P_BURNOUT, P_G, P_NCD, P_CD = 0, 1, 2, 3, 4, 5, 9, 10
+P_THRUST, P_ISP, P_EXIT, P_AREA, P_BURNOUT, P_RHO, P_G = 0, 1, 2, 3, 4, 5, 6
+N_G = 16  # length of the guidance block
+P_NCD = P_G + N_G
+P_CD = P_NCD + 1
 """``par`` layout: vacuum thrust [N] (0: engine off), Isp [s], exit area [m^2], drag reference area [m^2] (0: no
-aerodynamics), burnout mass [kg], four guidance parameters, n, then the C_D table (n Mach breakpoints, n values)."""
+aerodynamics), burnout mass [kg], density scale [-], the guidance law's parameters (N_G slots), n, then the C_D
+table (n Mach breakpoints, n values)."""
 
-Q_TIME, Q_PROPELLANT, Q_VGO, Q_PERI, Q_APO, Q_FPA, Q_SMA, Q_ORBITS, Q_ALT = range(9)
+Q_TIME, Q_PROPELLANT, Q_VGO, Q_PERI, Q_APO, Q_FPA, Q_SMA, Q_ORBITS, Q_ALT, Q_TGO, Q_VGO_AXIAL = range(11)
 QUANTITIES = {"time": Q_TIME, "propellant": Q_PROPELLANT, "guidance.v_go_magnitude": Q_VGO,
               "periapsis_altitude": Q_PERI, "apoapsis_altitude": Q_APO, "inertial_flight_path_angle": Q_FPA,
-              "semi_major_axis": Q_SMA, "orbits": Q_ORBITS, "altitude": Q_ALT}
+              "semi_major_axis": Q_SMA, "orbits": Q_ORBITS, "altitude": Q_ALT, "guidance.t_go": Q_TGO,
+              "guidance.v_go_axial": Q_VGO_AXIAL}
 """Criterion quantities -> index in the vector :func:`quantities` returns (apsis altitudes above A_EARTH, as the
 library's)."""
 
@@ -155,62 +169,218 @@ def table(x, par):
     return par[P_CD + 2 * n - 1]
 
 
-# --- guidance laws: (t, x, v_rel (3,), gravity (3,), par) -> [direction (3), |v_go|] ------------------
+# --- small 3-vector kernels on tuples (no allocation when compiled; plain Python when interpreted) --------
+
+
+@register_jitable
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@register_jitable
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@register_jitable
+def add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@register_jitable
+def sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@register_jitable
+def mul(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@register_jitable
+def div(a, s):
+    return (a[0] / s, a[1] / s, a[2] / s)
+
+
+@register_jitable
+def norm(a):
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+@register_jitable
+def unit(a):
+    """``a / |a|``, zero at ``a = 0`` (as the library's ``safe_unit``)."""
+    n = norm(a)
+    if n == 0.0:
+        return (0.0, 0.0, 0.0)
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
+# --- guidance laws: (t, x, v_rel (3,), gravity (3,), par) -> [direction (3), |v_go|, t_go, v_go . direction] ---
+
+
+@register_jitable
+def _command(d, v_go, t_go):
+    return np.array([d[0], d[1], d[2], norm(v_go), t_go, dot(v_go, d)])
 
 
 def constant_attitude(t, x, v_rel, grav, par):
     """Body x fixed in ECI: the unit vector ``par[P_G:P_G+3]`` (set at t0 from the reference frame and the
-    pitch/yaw angles). |v_go| = 0."""
-    return np.array([par[P_G], par[P_G + 1], par[P_G + 2], 0.0])
+    pitch/yaw angles). No velocity to be gained."""
+    return np.array([par[P_G], par[P_G + 1], par[P_G + 2], 0.0, 0.0, 0.0])
 
 
 def zero_lift(t, x, v_rel, grav, par):
-    """Body x along the Earth-relative velocity (gravity turn). |v_go| = 0."""
+    """Body x along the Earth-relative velocity (gravity turn). No velocity to be gained."""
     n = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
     if n == 0.0:  # on the pad: up (the library takes the geodetic up; not reached in this deck)
         rn = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
-        return np.array([x[0] / rn, x[1] / rn, x[2] / rn, 0.0])
-    return np.array([v_rel[0] / n, v_rel[1] / n, v_rel[2] / n, 0.0])
+        return np.array([x[0] / rn, x[1] / rn, x[2] / rn, 0.0, 0.0, 0.0])
+    return np.array([v_rel[0] / n, v_rel[1] / n, v_rel[2] / n, 0.0, 0.0, 0.0])
+
+
+@register_jitable
+def _circle_v_go(r, v, target_radius):
+    """``(v_go, i_r, i_t)`` towards the circle of radius ``target_radius`` [m] in the current orbit plane:
+    ``sqrt(mu r_t)/|r| i_t - v`` (the library's ``circle_velocity_to_be_gained``)."""
+    rn = norm(r)
+    i_r = div(r, rn if rn > 0.0 else 1.0)
+    i_t = cross(unit(cross(r, v)), i_r)
+    return sub(mul(math.sqrt(MU * target_radius) / rn, i_t), v), i_r, i_t
+
+
+@register_jitable
+def _rocket_t_go(dv, mass, thrust, isp):
+    """Burn time [s] to gain ``dv`` [m/s] from ``mass`` [kg] (Tsiolkovsky, constant thrust [N] and Isp [s])."""
+    ve = isp * G0
+    return mass * ve / thrust * -math.expm1(-dv / ve)
 
 
 def velocity_required(t, x, v_rel, grav, par):
-    """Explicit velocity-required steering into the circle of radius ``par[P_G]`` (the library's
-    ``velocity_required_steering``; ``par[P_G:P_G+4]`` = target radius [m], assumed thrust [N], radial time
-    constant [s], v_go cut-off aim [m/s])."""
-    r_t, thrust, tau0, cutoff = par[P_G], par[P_G + 1], par[P_G + 2], par[P_G + 3]
-    r = x[0:3]
-    v = x[3:6]
+    """Terminal-safe explicit velocity-required steering into the circle of radius ``par[P_G]`` (the library's
+    ``velocity_required_steering``; ``par[P_G:P_G+4]`` = target radius [m], assumed thrust [N], assumed Isp [s],
+    floor of T [s]): t_go from the rocket equation on |v_go|; radial acceleration ``-6 (r - r_t)/T^2 - 4 v_r/T``
+    (E-guidance) less the apparent gravity, |sin theta| <= 0.97; direction always downrange."""
+    r_t, thrust, isp, min_t = par[P_G], par[P_G + 1], par[P_G + 2], par[P_G + 3]
+    r = (x[0], x[1], x[2])
+    v = (x[3], x[4], x[5])
     m = x[6]
-    rn = math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
-    i_r = r / rn
-    h = np.array([r[1] * v[2] - r[2] * v[1], r[2] * v[0] - r[0] * v[2], r[0] * v[1] - r[1] * v[0]])
-    i_h = h / math.sqrt(h[0] ** 2 + h[1] ** 2 + h[2] ** 2)
-    i_t = np.array([i_h[1] * i_r[2] - i_h[2] * i_r[1], i_h[2] * i_r[0] - i_h[0] * i_r[2],
-                    i_h[0] * i_r[1] - i_h[1] * i_r[0]])
-    v_r = v[0] * i_r[0] + v[1] * i_r[1] + v[2] * i_r[2]
-    v_t = v[0] * i_t[0] + v[1] * i_t[1] + v[2] * i_t[2]
-    v_h_req = math.sqrt(MU * r_t) / rn
-    a_thrust = max(thrust / m, 1e-9)
-    t_go = max(v_h_req - v_t, 0.0) / a_thrust
-    tau = max(2.0 * t_go / 3.0, tau0)
-    v_r_req = -(rn - r_t) / tau
-    v_go = (v_h_req + cutoff) * i_t + v_r_req * i_r - v
-    a_r = (8.0 / 3.0) * (v_r_req - v_r) / tau
-    g_eff = grav + (v_t * v_t / rn) * i_r
-    g_eff_r = g_eff[0] * i_r[0] + g_eff[1] * i_r[1] + g_eff[2] * i_r[2]
-    g_eff_t = g_eff[0] * i_t[0] + g_eff[1] * i_t[1] + g_eff[2] * i_t[2]
-    sin_theta = min(max((a_r - g_eff_r) / a_thrust, -0.97), 0.97)
-    cos_theta = math.sqrt(1.0 - sin_theta * sin_theta)
-    vgo_r = v_go[0] * i_r[0] + v_go[1] * i_r[1] + v_go[2] * i_r[2]
-    hor = v_go - vgo_r * i_r
-    i_go = hor / math.sqrt(hor[0] ** 2 + hor[1] ** 2 + hor[2] ** 2)
-    d = cos_theta * i_go + sin_theta * i_r - (g_eff_t / a_thrust) * i_t
-    d = d / math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-    return np.array([d[0], d[1], d[2], math.sqrt(v_go[0] ** 2 + v_go[1] ** 2 + v_go[2] ** 2)])
+    g = (grav[0], grav[1], grav[2])
+    v_go, i_r, i_t = _circle_v_go(r, v, r_t)
+    rn = norm(r)
+    v_r = dot(v, i_r)
+    v_t = dot(v, i_t)
+    t_go = _rocket_t_go(norm(v_go), m, thrust, isp)
+    big_t = max(t_go, min_t)
+    a_thrust = thrust / m
+    a_r = -6.0 * (rn - r_t) / big_t ** 2 - 4.0 * v_r / big_t
+    g_eff = add(g, mul(v_t * v_t / rn, i_r))
+    sin_theta = min(max((a_r - dot(g_eff, i_r)) / a_thrust, -0.97), 0.97)
+    cos_theta = math.sqrt(1.0 - sin_theta ** 2)
+    d = unit(add(mul(cos_theta - dot(g_eff, i_t) / a_thrust, i_t), mul(sin_theta, i_r)))
+    return _command(d, v_go, t_go)
 
 
-GUIDANCE = {"constant_attitude": constant_attitude, "zero_lift": zero_lift, "velocity_required": velocity_required}
-"""Guidance law name (as the deck's) -> function. A new law (e.g. PEG) is one more function and one more line."""
+def velocity_required_terminal(t, x, v_rel, grav, par):
+    """Terminal phase of :func:`velocity_required`: body x frozen along ``par[P_G:P_G+3]`` (the law's direction at
+    the selecting event), v_go and t_go live (``par[P_G+3:P_G+6]`` = target radius [m], thrust [N], Isp [s])."""
+    d = (par[P_G], par[P_G + 1], par[P_G + 2])
+    v_go, _, _ = _circle_v_go((x[0], x[1], x[2]), (x[3], x[4], x[5]), par[P_G + 3])
+    return _command(d, v_go, _rocket_t_go(norm(v_go), x[6], par[P_G + 4], par[P_G + 5]))
+
+
+# UPFG (the library's flightsim_jax/gnc/peg.py, re-derived from its docstring formulas and written on scalars)
+A_RT, A_V, A_GAMMA, A_STAGE, A_PASSES, A_N, A_STAGES = range(7)
+"""Offsets in the guidance block of ``ascent``: target radius [m], speed [m/s], flight-path angle [rad], burning
+stage index, UPFG passes, number of stages n, then thrust [N], Isp [s], ignition mass [kg], burn-out mass [kg]
+(n each)."""
+
+
+@register_jitable
+def _point_gravity(x):
+    return div(mul(-MU, x), norm(x) ** 3)
+
+
+@register_jitable
+def _target(r_p, i_h, r_t, speed, gamma):
+    i_x = unit(sub(r_p, mul(dot(r_p, i_h), i_h)))
+    i_z = cross(i_h, i_x)
+    return mul(r_t, i_x), mul(speed, add(mul(math.sin(gamma), i_x), mul(math.cos(gamma), i_z))), i_z
+
+
+@register_jitable
+def _burn_integrals(dv, mass, par):
+    """``(t_go, L, J, M2)`` of the remaining stages gaining ``dv`` [m/s] from ``mass`` [kg]: the stage partition
+    by the rocket equation (stages before the burning one skipped, each up to its burn-out mass, the last as long
+    as needed) and the closed-form moments of the thrust acceleration (peg.py ``stage_burns``,
+    ``thrust_integrals``)."""
+    b = P_G + A_STAGES
+    n = int(par[P_G + A_N])
+    stage = int(par[P_G + A_STAGE])
+    cum_full = 0.0
+    cum_t = 0.0
+    t_go = big_l = big_j = m2 = 0.0
+    for i in range(n):
+        thrust, isp, ign, bo = par[b + i], par[b + n + i], par[b + 2 * n + i], par[b + 3 * n + i]
+        ve = isp * G0
+        m0 = mass if i == stage else ign
+        full = ve * math.log(max(m0 / bo, 1.0)) if i >= stage else 0.0
+        cum_full += full
+        left = max(dv - (cum_full - full), 0.0)
+        gained = (left if i == n - 1 else min(left, full)) if i >= stage else 0.0
+        tau = m0 * ve / thrust
+        t = tau * -math.expm1(-gained / ve)
+        cum_t += t
+        start = cum_t - t
+        j = tau * gained - ve * t
+        k = tau * j - 0.5 * ve * t * t
+        t_go += t
+        big_l += gained
+        big_j += j + start * gained
+        m2 += k + 2.0 * start * j + start * start * gained
+    return t_go, big_l, big_j, m2
+
+
+def ascent(t, x, v_rel, grav, par):
+    """Stateless UPFG (PEG) ascent guidance: ``passes`` cycles from the library's cold start (target velocity at
+    the current radius direction -> first t_go -> burn-out point at the mean velocity -> v_go with the gravity
+    loss), each cycle: stage burn times -> thrust integrals -> linear-tangent steering (downrange position free)
+    -> predicted burn-out state (second-order turning loss ``L / sqrt(1 + x)``) -> target there -> v_go update.
+    Returns the last cycle's direction, the final v_go and its t_go."""
+    r_t, speed, gamma = par[P_G + A_RT], par[P_G + A_V], par[P_G + A_GAMMA]
+    m = x[6]
+    r = (x[0], x[1], x[2])
+    v = (x[3], x[4], x[5])
+    i_h = unit(cross(r, v))
+    g0 = _point_gravity(r)
+    _, v_d, _ = _target(r, i_h, r_t, speed, gamma)
+    t_go = _burn_integrals(norm(sub(v_d, v)), m, par)[0]
+    r_d, v_d, i_z = _target(add(r, mul(0.5 * t_go, add(v, v_d))), i_h, r_t, speed, gamma)
+    v_go = sub(sub(v_d, v), mul(0.5 * t_go, add(g0, _point_gravity(r_d))))
+    d = (0.0, 0.0, 0.0)
+    for _ in range(int(par[P_G + A_PASSES])):
+        t_go, big_l, big_j, m2 = _burn_integrals(norm(v_go), m, par)
+        big_s = big_l * t_go - big_j
+        big_q = t_go * big_j - m2
+        lam = unit(v_go)
+        g1 = _point_gravity(r_d)
+        v_grav = mul(t_go * 0.5, add(g0, g1))
+        r_grav = mul(t_go * t_go, add(div(g0, 3.0), div(g1, 6.0)))
+        r_go = sub(r_d, add(add(r, mul(t_go, v)), r_grav))
+        r_go = add(r_go, mul((big_s - dot(lam, r_go)) / dot(lam, i_z), i_z))
+        lam_dot = div(sub(r_go, mul(big_s, lam)), big_q - big_s * big_j / big_l)
+        d = unit(sub(lam, div(mul(big_j, lam_dot), big_l)))
+        spread = dot(lam_dot, lam_dot) * (m2 - big_j ** 2 / big_l) / big_l
+        v_p = add(add(v, v_grav), div(mul(big_l, lam), math.sqrt(1.0 + spread)))
+        r_p = add(add(add(r, mul(t_go, v)), r_grav), r_go)
+        r_d, v_d, i_z = _target(r_p, i_h, r_t, speed, gamma)
+        v_go = add(v_go, sub(v_d, v_p))
+    return _command(d, v_go, _burn_integrals(norm(v_go), m, par)[0])
+
+
+GUIDANCE = {"constant_attitude": constant_attitude, "zero_lift": zero_lift, "velocity_required": velocity_required,
+            "velocity_required_terminal": velocity_required_terminal, "ascent": ascent}
+"""Guidance law name (as the deck's) -> function. A new law is one more function and one more line."""
 
 _KERNELS = (geodetic_altitude, us1976, j2_gravity, table)
 _JIT_KERNELS = tuple(numba.njit(f) for f in _KERNELS)
@@ -219,8 +389,9 @@ _JIT_GUIDANCE = {name: numba.njit(f) for name, f in GUIDANCE.items()}
 
 @functools.lru_cache(maxsize=None)
 def make_functions(guidance_name, jit=True):
-    """``(rhs(t, x, par) -> dx/dt, quantities(t, x, par) -> criterion quantities, event(t, x, par, ref) -> g)``
-    with the named guidance law; numba-compiled when ``jit``, else plain Python (the same source)."""
+    """``(rhs(t, x, par) -> dx/dt, quantities(t, x, par) -> criterion quantities, event(t, x, par, ref) -> g,
+    command(t, x, par) -> the guidance law's output)`` with the named guidance law; numba-compiled when ``jit``,
+    else plain Python (the same source)."""
     geo, atm, grav_fn, cd_of = _JIT_KERNELS if jit else _KERNELS
     law = (_JIT_GUIDANCE if jit else GUIDANCE)[guidance_name]
 
@@ -245,7 +416,7 @@ def make_functions(guidance_name, jit=True):
         if par[P_AREA] > 0.0:
             speed = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
             if speed > 0.0:
-                acc = acc - (0.5 * rho * speed * par[P_AREA] * cd_of(speed / a, par) / m) * v_rel
+                acc = acc - (0.5 * par[P_RHO] * rho * speed * par[P_AREA] * cd_of(speed / a, par) / m) * v_rel
         out = np.empty(8)
         out[0:3] = x[3:6]
         out[3:6] = acc
@@ -268,7 +439,7 @@ def make_functions(guidance_name, jit=True):
         e_vec = vxh / MU - r / rn
         e = math.sqrt(e_vec[0] ** 2 + e_vec[1] ** 2 + e_vec[2] ** 2)
         semi_latus = hn * hn / MU
-        q = np.empty(9)
+        q = np.empty(11)
         q[Q_TIME] = t
         q[Q_PROPELLANT] = x[6] - par[P_BURNOUT]
         q[Q_VGO] = u[3]
@@ -278,6 +449,8 @@ def make_functions(guidance_name, jit=True):
         q[Q_SMA] = -MU / (2.0 * energy)
         q[Q_ORBITS] = x[7] / (2.0 * math.pi)
         q[Q_ALT] = alt
+        q[Q_TGO] = u[4]
+        q[Q_VGO_AXIAL] = u[5]
         return q
 
     qty = numba.njit(quantities) if jit else quantities
@@ -293,9 +466,13 @@ def make_functions(guidance_name, jit=True):
             g = min(g, gc / ref[5 * c + 3])
         return g
 
+    def command(t, x, par):
+        _, g, v_rel = env(t, x)
+        return law(t, x, v_rel, g, par)
+
     if jit:
-        return numba.njit(rhs), qty, numba.njit(event)
-    return rhs, qty, event
+        return numba.njit(rhs), qty, numba.njit(event), numba.njit(command)
+    return rhs, qty, event, command
 
 
 # --- the deck's event sequence ------------------------------------------------------------------------
@@ -308,44 +485,81 @@ def load_deck_toml(path):
     return deck, {e["name"]: e for e in deck["events"]}
 
 
+UPFG_PASSES = 3  # AscentGuidance's default number of cycles per evaluation (the deck does not set it)
+
+
+def guidance_setting(event):
+    """The guidance inputs an event sets, as the twin's tuple, or None: ``("constant_attitude", reference frame,
+    pitch [rad] or None (keep), yaw [rad] or None)``, ``("zero_lift",)``, ``("velocity_required_terminal",
+    (target radius, thrust, Isp))`` (attitude frozen at the event), or ``(law, parameters)`` (the guidance block of
+    ``par``). A key the twin does not model is refused (so a deck change cannot pass unnoticed)."""
+    g = event.get("inputs", {}).get("guidance")
+    if g is None:
+        return None
+    model = g.get("model")
+    known = {"constant_attitude": {"q_eci_ref", "pitch_deg", "yaw_deg"}, "zero_lift": set(),
+             "velocity_required": {"target_radius", "thrust", "isp", "min_time_to_go"},
+             "velocity_required_terminal": {"q_eci_ref", "target_radius", "thrust", "isp"},
+             "ascent": {"target_radius", "target_speed", "target_flight_path_angle", "target_flight_path_angle_deg",
+                        "thrust", "isp", "ignition_mass", "burnout_mass", "stage"}}
+    if model not in known or set(g) - {"model"} - known[model]:
+        raise ValueError(f"{event['name']}.inputs.guidance: the twin does not model {model!r} with keys "
+                         f"{sorted(set(g) - {'model'})}")
+    if model == "constant_attitude":
+        angle = lambda key: math.radians(g[key]) if key in g else None  # noqa: E731
+        return ("constant_attitude", g.get("q_eci_ref", "launch"), angle("pitch_deg"), angle("yaw_deg"))
+    if model == "zero_lift":
+        return ("zero_lift",)
+    if model == "velocity_required":
+        return (model, (g["target_radius"], g["thrust"], g["isp"], g.get("min_time_to_go", 1.0)))
+    if model == "velocity_required_terminal":
+        if g.get("q_eci_ref") != "event_attitude":
+            raise ValueError(f"{event['name']}.inputs.guidance.q_eci_ref: the twin freezes the attitude at the event")
+        return (model, (g["target_radius"], g["thrust"], g["isp"]))
+    gamma = (math.radians(g["target_flight_path_angle_deg"]) if "target_flight_path_angle_deg" in g
+             else g.get("target_flight_path_angle", 0.0))
+    n = len(g["thrust"])
+    return ("ascent", (g["target_radius"], g["target_speed"], gamma, g.get("stage", 0), UPFG_PASSES, n,
+                       *g["thrust"], *g["isp"], *g["ignition_mass"], *g["burnout_mass"]))
+
+
 def phases(deck_events):
     """The deck's flight as a plain list of events, in the order they end phases (E1 starts the flight).
 
     Each entry: ``name``; ``criteria`` (the deck's, quantity / target / direction / scale / since); ``side``: the
-    roving and secondary events monitored during the phase that ends here (they set no inputs, so they only
-    split the library's phases: here they are recorded, not restarted at); ``jettison``; and ``set``, the t0
-    changes (``stage``, ``rocket`` = (thrust, Isp, exit area) or None, ``area`` (0: no drag), ``guidance`` =
-    (law, reference frame, pitch [rad], yaw [rad]) or (law, parameters)).
+    roving and secondary events monitored during the phase that ends here that set no inputs (they only split the
+    library's phases: here they are recorded, not restarted at); ``secondary``: an ordered secondary that sets
+    inputs (F5), monitored together with the ordered primary that follows it, which supersedes it when it comes
+    first; ``jettison``; and ``set``, the t0 changes (``stage``, ``rocket`` = (thrust, Isp, exit area) or None or
+    "last", ``area`` (0: no drag), ``guidance``: :func:`guidance_setting`).
     """
     def inp(name, slot):
-        return deck_events[name]["inputs"][slot]
+        return deck_events[name].get("inputs", {}).get(slot, {})
 
     def rocket(name):
         p = inp(name, "propulsion")
         return (p["thrust_vac"], p["isp_vac"], p["exit_area"])
 
-    vr = inp("E4", "guidance")
+    def event(name, side=(), secondary=False, **setting):
+        g = guidance_setting(deck_events[name])
+        if g is not None:
+            setting["guidance"] = g
+        return dict(name=name, side=side, secondary=secondary, jettison=deck_events[name].get("jettison", False),
+                    set=setting)
+
+    terminal = [event("F5", secondary=True)] if "F5" in deck_events else []
     return [
-        dict(name="E1", set=dict(stage=inp("E1", "mass")["stage"], rocket=rocket("E1"),
-                                 area=inp("E1", "aerodynamics")["area"],
-                                 guidance=("constant_attitude", "launch", math.radians(inp("E1", "guidance")["pitch_deg"]),
-                                           math.radians(inp("E1", "guidance")["yaw_deg"])))),
-        dict(name="E2", set=dict(guidance=("zero_lift",))),
-        dict(name="E3", jettison=True, set=dict(stage=inp("E3", "mass")["stage"], rocket=rocket("E3"),
-                                                area=inp("E3", "aerodynamics")["area"])),
-        dict(name="E4", jettison=True, set=dict(stage=inp("E4", "mass")["stage"], rocket=rocket("E4"),
-                                                guidance=("velocity_required", (vr["target_radius"], vr["thrust"],
-                                                          vr["radial_time_constant"], vr["v_go_cutoff"])))),
-        dict(name="E5", jettison=True, set=dict(stage=inp("E5", "mass")["stage"], rocket=None, area=0.0,
-                                                guidance=("constant_attitude", "event_velocity",
-                                                          math.radians(inp("E5", "guidance")["pitch_deg"]),
-                                                          math.radians(inp("E5", "guidance")["yaw_deg"])))),
-        dict(name="E6", set=dict(rocket=rocket("E6"), guidance=("constant_attitude", "event_velocity", None, None))),
-        dict(name="E7", side=("S1", "R1"), set=dict(rocket=None)),
-        dict(name="E8", side=("R1",), set=dict(rocket="last", guidance=("constant_attitude", "event_velocity",
-                                                                       None, None))),
-        dict(name="E9", side=("R1",), set=dict(rocket=None)),
-        dict(name="E10", side=("R1",), set=dict()),
+        event("E1", stage=inp("E1", "mass")["stage"], rocket=rocket("E1"), area=inp("E1", "aerodynamics")["area"]),
+        event("E2"),
+        event("E3", stage=inp("E3", "mass")["stage"], rocket=rocket("E3"), area=inp("E3", "aerodynamics")["area"]),
+        event("E4", stage=inp("E4", "mass")["stage"], rocket=rocket("E4")),
+        *terminal,
+        event("E5", stage=inp("E5", "mass")["stage"], rocket=None, area=0.0),
+        event("E6", rocket=rocket("E6")),
+        event("E7", side=("S1", "R1"), rocket=None),
+        event("E8", side=("R1",), rocket="last"),
+        event("E9", side=("R1",), rocket=None),
+        event("E10", side=("R1",)),
     ]
 
 
@@ -363,22 +577,40 @@ def velocity_frame(r, v):
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
-class Mission:
-    """The four-stage mission, numbers from the deck file, with thrust (set at E4 and later) and Isp
-    dispersion factors; :meth:`run_scipy` and :meth:`run_dp5` fly it."""
+def thrust_isp_factors(thrust_factor, isp_factor, n_stages=4, thrust_from_stage=2):
+    """Dispersion factors of the older study: the vacuum thrust of stages ``thrust_from_stage`` and later (set at
+    E4 and later) scaled by ``thrust_factor``, every stage's Isp by ``isp_factor``, nothing else."""
+    thrust = np.where(np.arange(n_stages) >= thrust_from_stage, float(thrust_factor), 1.0)
+    return dict(thrust=thrust, isp=np.full(n_stages, float(isp_factor)))
 
-    def __init__(self, deck_path, thrust_factor=1.0, isp_factor=1.0, jit=True):
+
+class Mission:
+    """The four-stage mission, numbers from the deck file, with dispersion ``factors`` (the library's population,
+    ``flightsim_jax.analysis.disperse_population``, applied here on its own): a mapping with any of ``thrust``,
+    ``isp`` (per stage: what the engine delivers while that stage is the mass model's stage), ``dry_mass``,
+    ``propellant`` (per stage), ``cd`` (the drag table's values), ``density`` (the atmosphere's); missing: 1.
+    The guidance laws keep the nominal values of the deck. :meth:`run_scipy` and :meth:`run_dp5` fly it."""
+
+    def __init__(self, deck_path, factors=None, jit=True):
         deck, ev = load_deck_toml(deck_path)
         self.deck, self.events, self.jit = deck, ev, jit
         self.phases = phases(ev)
         self.names = [p["name"] for p in self.phases]
         mass = ev["E1"]["inputs"]["mass"]
-        self.dry = np.asarray(mass["dry_masses"], float)
-        self.prop = np.asarray(mass["propellant_masses"], float)
+        n = len(mass["dry_masses"])
+        f = {k: np.asarray(v, float) for k, v in (factors or {}).items()}
+        unknown = set(f) - {"thrust", "isp", "dry_mass", "propellant", "cd", "density"}
+        if unknown:
+            raise ValueError(f"Mission factors: unknown {sorted(unknown)}")
+        one = np.ones(n)
+        self.kt, self.ki = f.get("thrust", one), f.get("isp", one)
+        self.dry = np.asarray(mass["dry_masses"], float) * f.get("dry_mass", one)
+        self.prop = np.asarray(mass["propellant_masses"], float) * f.get("propellant", one)
         self.payload = float(mass["payload_mass"])
+        self.density = float(f.get("density", 1.0))
         cd = deck["tables"][ev["E1"]["inputs"]["aerodynamics"]["cd"]]
-        self.cd = np.concatenate([[len(cd["breakpoints"])], cd["breakpoints"], cd["values"]]).astype(float)
-        self.kt, self.ki = float(thrust_factor), float(isp_factor)
+        self.cd = np.concatenate([[len(cd["breakpoints"])], cd["breakpoints"],
+                                  np.asarray(cd["values"], float) * float(f.get("cd", 1.0))]).astype(float)
         self.t_max = float(deck["solver"]["t_max"])
         self.side = {e["name"]: e["criteria"] for e in deck["events"] if e["class"] != "ordered_primary"}
         ini = deck["initial"]
@@ -397,14 +629,21 @@ class Mission:
         m = self.payload + self.dry.sum() + self.prop.sum()
         return np.concatenate([r, v, [m, 0.0]])
 
+    def command(self, t, x, cfg):
+        """The acting guidance law's output ``[direction (3), |v_go|, t_go, v_go_axial]`` at ``(t, x)``."""
+        return np.asarray(self.functions[cfg["guidance"][0]][3](t, x, self.par(cfg)))
+
     def apply(self, k, t, x, cfg):
         """t0 of event ``k``: jettison, then the event's inputs; returns the new state and configuration."""
         ph = self.phases[k]
+        s = ph["set"]
+        attitude_at_event = None
+        if s.get("guidance", ("",))[0] == "velocity_required_terminal":  # the acting attitude at t-
+            attitude_at_event = tuple(self.command(t, x, cfg)[0:3])
         x = x.copy()
         cfg = dict(cfg)
         if ph.get("jettison"):
             x[6] = self.burnout_mass(cfg["stage"]) - self.dry[cfg["stage"]]
-        s = ph["set"]
         if "stage" in s:
             cfg["stage"] = s["stage"]
         if "rocket" in s:
@@ -414,8 +653,7 @@ class Mission:
                 cfg["rocket"] = cfg["last_rocket"]
             else:
                 thrust, isp, exit_area = s["rocket"]
-                disperse = self.names.index(ph["name"]) >= self.names.index("E4")
-                cfg["rocket"] = (thrust * (self.kt if disperse else 1.0), isp * self.ki, exit_area)
+                cfg["rocket"] = (thrust * self.kt[cfg["stage"]], isp * self.ki[cfg["stage"]], exit_area)
                 cfg["last_rocket"] = cfg["rocket"]
         if "area" in s:
             cfg["area"] = s["area"]
@@ -429,17 +667,22 @@ class Mission:
                 c_eci_ref = (dcm_ned_from_ecef(self.lat, self.lon).T if frame == "launch"
                              else velocity_frame(x[0:3], x[3:6]))
                 body_x = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)])
-                cfg["guidance"] = ("constant_attitude", tuple(c_eci_ref @ body_x) + (0.0,))
+                cfg["guidance"] = ("constant_attitude", tuple(c_eci_ref @ body_x))
             elif g[0] == "zero_lift":
-                cfg["guidance"] = ("zero_lift", (0.0, 0.0, 0.0, 0.0))
+                cfg["guidance"] = ("zero_lift", ())
+            elif g[0] == "velocity_required_terminal":
+                cfg["guidance"] = (g[0], attitude_at_event + tuple(g[1]))
             else:
                 cfg["guidance"] = (g[0], tuple(g[1]))
         return x, cfg
 
     def par(self, cfg):
         rocket = cfg["rocket"] or (0.0, 1.0, 0.0)
-        return np.concatenate([[rocket[0], rocket[1], rocket[2], cfg["area"], self.burnout_mass(cfg["stage"])],
-                               cfg["guidance"][1], self.cd])
+        guidance = np.zeros(N_G)
+        params = cfg["guidance"][1]
+        guidance[:len(params)] = params
+        return np.concatenate([[rocket[0], rocket[1], rocket[2], cfg["area"], self.burnout_mass(cfg["stage"]),
+                                self.density], guidance, self.cd])
 
     def criteria_rows(self, criteria, refs):
         """``ref`` rows of :func:`make_functions`' event for a list of deck criteria."""
@@ -452,7 +695,8 @@ class Mission:
 
     def _fly(self, integrate):
         """The phase loop; ``integrate(functions, t, x, par, ref, side_refs) -> (t_e, x_e, side_times, steps,
-        nfev)``."""
+        nfev)``. A phase ending at an ordered secondary that sets inputs (``secondary``) also monitors the next
+        ordered primary; the primary wins a tie and, when it fires first, the secondary is dropped."""
         x = self.initial_state()
         t = 0.0
         x, cfg = self.apply(0, t, x, dict(stage=0, rocket=None, area=0.0))
@@ -460,13 +704,15 @@ class Mission:
         times = {"E1": t}
         fired_side = set()
         steps = nfev = 0
-        fns = self.functions[cfg["guidance"][0]]
-        quantities_at["E1"] = np.asarray(fns[1](t, x, self.par(cfg)))
-        for k in range(1, len(self.phases)):
+        quantities_at["E1"] = np.asarray(self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
+        k = 1
+        while k < len(self.phases):
             ph = self.phases[k]
+            group = [k, k + 1] if ph.get("secondary") else [k]
             fns = self.functions[cfg["guidance"][0]]
             par = self.par(cfg)
-            ref = self.criteria_rows(self.events[ph["name"]]["criteria"], quantities_at)
+            refs = [self.criteria_rows(self.events[self.phases[j]["name"]]["criteria"], quantities_at) for j in group]
+            ref = np.concatenate(refs)
             side = [s for s in ph.get("side", ()) if s not in fired_side]
             side_refs = [self.criteria_rows(self.side[s], quantities_at) for s in side]
             if fns[2](t, x, par, ref) <= EVENT_TOLERANCE:  # already at zero: a zero-length phase
@@ -478,10 +724,17 @@ class Mission:
                 if ts is not None:
                     times[s] = ts
                     fired_side.add(s)
+            fired = group[0]
+            if len(group) == 2:  # which one fired: the primary where it is at zero too
+                g = [fns[2](t_e, x_e, par, r) for r in refs]
+                if g[1] <= max(min(g), 0.0) + EVENT_TOLERANCE:
+                    fired = group[1]
             t = t_e
-            x, cfg = self.apply(k, t, x_e, cfg)
-            times[ph["name"]] = t
-            quantities_at[ph["name"]] = np.asarray(self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
+            x, cfg = self.apply(fired, t, x_e, cfg)
+            times[self.phases[fired]["name"]] = t
+            quantities_at[self.phases[fired]["name"]] = np.asarray(
+                self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
+            k = fired + 1
         return dict(event_time=times, x=x, steps=steps, nfev=nfev)
 
     def run_scipy(self, method, rtol, atol):
@@ -490,7 +743,7 @@ class Mission:
         from scipy.integrate import solve_ivp
 
         def integrate(fns, t, x, par, ref, side_refs):
-            rhs, _, event = fns
+            rhs, event = fns[0], fns[2]
             terminal = []
             for j in range(ref.size // 5):
                 def g(tt, xx, row=ref[5 * j:5 * j + 5]):
@@ -523,8 +776,7 @@ class Mission:
         empty = np.zeros(0)
 
         def integrate(fns, t, x, par, ref, side_refs):
-            rhs, _, event = fns
-            t_e, x_e, _, ns, nf, status = _dopri5.solve(rhs, event, t, self.t_max, x, par, ref, empty, rtol, atol,
+            t_e, x_e, _, ns, nf, status = _dopri5.solve(fns[0], fns[2], t, self.t_max, x, par, ref, empty, rtol, atol,
                                                         max_steps)
             if status != _dopri5.STATUS_EVENT:
                 raise RuntimeError(f"numba DP5: phase from t = {t:.3f} s ended without its event (status {status})")

@@ -4,15 +4,18 @@ numba re-implementation flown by ``scipy.integrate.solve_ivp`` and by a numba Do
 Usage (from the repository root)::
 
     python benchmarks/bench_mission.py [--batch 1000] [--baseline-runs 10] [--dp5-runs 200] [--repeats 5]
-                                       [--batch-repeats 1]
+                                       [--batch-repeats 1] [--dispersion population|thrust-isp]
 
 Sections of the printed report (``benchmarks/README.md`` says exactly what each figure measures):
 
 1. The bundled deck as shipped: input processing, compile time of ``run_mission`` against the 10 s target,
    steady-state run time of one mission.
-2. ``--batch`` dispersed missions (thrust from E4 on and Isp of all stages, +-2 % uniform, seed 2026, via
-   ``flightsim_jax.analysis.disperse_rocket``) under ``jax.jit(jax.vmap(...))``, output grid off: rate, per-phase
-   step counts, and where the time goes: the vector field's cost per evaluation inside a compiled loop (one
+2. ``--batch`` dispersed missions under ``jax.jit(jax.vmap(...))``, output grid off. Dispersions: by default
+   the issue-7 population (``flightsim_jax.analysis.population_factors``, seed 2026, applied by
+   ``disperse_population``: every stage's vacuum thrust +-2 % and Isp +-1 %, dry masses +-1 %, propellant loads
+   +-0.5 %, the drag table +-10 %, the density +-10 %, all 3-sigma normal); ``--dispersion thrust-isp``: the older
+   study (thrust from E4 on and Isp of all stages, +-2 % uniform, numpy seed 2026, ``disperse_rocket``). The same
+   factors go to the baselines. Rate, solver steps per phase (median, max), and where the time goes: the vector field's cost per evaluation inside a compiled loop (one
    state, and per member of a vmapped batch of states) times the RHS evaluations the batch pays (steps x 6
    Tsit5 stages, the batch paying each phase's slowest member) against the batch's cost per trajectory.
 3. Baselines on ``benchmarks/_fourstage.py``: the deck's models re-implemented in plain Python (numba-compatible),
@@ -50,19 +53,21 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flightsim_jax  # noqa: E402,F401  (turns on float64)
-from flightsim_jax.analysis import disperse_rocket  # noqa: E402
+from flightsim_jax.analysis import disperse_population, disperse_rocket, population_factors  # noqa: E402
 from flightsim_jax.dynamics import evaluate  # noqa: E402
 from flightsim_jax.executive.trajectory import STATUS, run_mission  # noqa: E402
 from flightsim_jax.mission.build import build_mission  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
 
 import _fourstage  # noqa: E402
-from _common import compile_timed, finish, report_environment, row, row_compile, steady_state  # noqa: E402
+from _common import (compile_timed, finish, report_environment, row, row_compile, row_steps_per_phase,  # noqa: E402
+                     steady_state, steps_per_phase)
 
 DECK = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 COMPILE_TARGET_S = 10.0  # the issue's target for compiling run_mission [s]
-DISPERSION = 0.02  # +-2 % uniform on thrust (stages from E4 on) and Isp (all stages)
-SEED = 2026
+DISPERSION = 0.02  # --dispersion thrust-isp: +-2 % uniform on thrust (stages from E4 on) and Isp (all stages)
+SEED = 2026  # the population's PRNG seed (population_factors), or numpy's (thrust-isp)
+POPULATION_FIELDS = ("thrust", "isp", "dry_mass", "propellant", "cd", "density")
 TIGHT_RTOL, TIGHT_ATOL = 1e-12, 1e-9  # tight references (JAX Dopri8 and the baseline's DP5 / DOP853)
 SWEEP = 10.0 ** np.arange(-6.0, -12.5, -0.5)  # calibration: rtol, loose to tight; atol = rtol * deck atol / rtol
 TSIT5_STAGES = 6  # new vector-field evaluations per Tsit5 step (7 stages, first same as last)
@@ -81,20 +86,39 @@ def with_solver(spec, **kw):
                                solver=dataclasses.replace(spec.solver, **kw))
 
 
-def dispersed(program, thrust_factor, isp_factor):
-    """``program`` with the vacuum thrust set at E4 and later scaled by ``thrust_factor`` and the Isp of every
-    stage by ``isp_factor`` (as ``tests/test_mission.py``)."""
-    return disperse_rocket(program, thrust_factor, isp_factor, thrust_from_event="E4")
+def dispersions(mode, n, n_stages):
+    """The batch's dispersions: ``(args, disperse, twin_factors, description)``: ``args`` a pytree with a leading
+    batch axis of ``n``, ``disperse(program, arg) -> program`` (one sample, traceable: vmapped over ``args``),
+    ``twin_factors(i)`` the same sample's factors for ``_fourstage.Mission``.
 
-
-def dispersions(n):
-    """``(thrust factors, Isp factors)``, ``n`` each, uniform in [1 - 2 %, 1 + 2 %] (fixed seed)."""
+    * ``population``: the issue-7 population, ``population_factors(SEED, n, n_stages)`` through
+      ``disperse_population``;
+    * ``thrust-isp``: thrust set at E4 and later and Isp of every stage scaled by factors uniform in
+      [1 - 2 %, 1 + 2 %] (numpy seed ``SEED``) through ``disperse_rocket`` (as ``tests/test_mission.py``).
+    """
+    if mode == "population":
+        factors = population_factors(SEED, n, n_stages)
+        host = jax.device_get(factors)
+        return (factors, disperse_population,
+                lambda i: {k: np.asarray(getattr(host, k))[i] for k in POPULATION_FIELDS},
+                "the issue-7 population: every stage's thrust +-2 %, Isp +-1 %, dry masses +-1 %, propellant "
+                "+-0.5 %,\n   C_D table +-10 %, density +-10 % (3-sigma normal), PRNG seed "
+                f"{SEED}, disperse_population")
     rng = np.random.default_rng(SEED)
-    return 1.0 + DISPERSION * rng.uniform(-1, 1, n), 1.0 + DISPERSION * rng.uniform(-1, 1, n)
+    kt, ki = 1.0 + DISPERSION * rng.uniform(-1, 1, n), 1.0 + DISPERSION * rng.uniform(-1, 1, n)
+    return ((jnp.asarray(kt), jnp.asarray(ki)),
+            lambda p, a: disperse_rocket(p, a[0], a[1], thrust_from_event="E4"),
+            lambda i: _fourstage.thrust_isp_factors(kt[i], ki[i], n_stages),
+            f"thrust from E4 on and Isp of all stages +-{100 * DISPERSION:g} %,\n   uniform, numpy seed {SEED}, "
+            "disperse_rocket")
 
 
-def vector_field_cost_us(program, kt, ki, loops=200):
-    """``(one evaluation for one state, per member of a vmapped batch of len(kt) states)`` of the library's vector
+def batch_size(args):
+    return int(jax.tree.leaves(args)[0].shape[0])
+
+
+def vector_field_cost_us(program, args, disperse, loops=200):
+    """``(one evaluation for one state, per member of a vmapped batch of states)`` of the library's vector
     field inside a compiled ``fori_loop`` [us] (models of the first event, the batch's dispersed models; the
     fastest of three timed calls)."""
     def loop(models, y):
@@ -105,10 +129,11 @@ def vector_field_cost_us(program, kt, ki, loops=200):
 
     single = jax.jit(loop)
     batched = jax.jit(jax.vmap(loop))
-    models_b = jax.vmap(lambda a, b: dispersed(program, a, b).models)(jnp.asarray(kt), jnp.asarray(ki))
-    y_b = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(kt),) + jnp.shape(a)), program.y0)
+    n_batch = batch_size(args)
+    models_b = jax.jit(jax.vmap(lambda a: disperse(program, a).models))(args)
+    y_b = jax.tree.map(lambda a: jnp.broadcast_to(a, (n_batch,) + jnp.shape(a)), program.y0)
     out = []
-    for fn, args, n in ((single, (program.models, program.y0), 1), (batched, (models_b, y_b), len(kt))):
+    for fn, args, n in ((single, (program.models, program.y0), 1), (batched, (models_b, y_b), n_batch)):
         jax.block_until_ready(fn(*args))
         best = math.inf
         for _ in range(3):  # the least disturbed of three
@@ -146,22 +171,23 @@ def bench_single(repeats):
     return program, result, run_s, trace_s + compile_s
 
 
-def bench_batch(program, kt, ki, repeats):
-    """Section 2; returns ``(batched result, trajectories per second)``."""
-    fn = jax.vmap(lambda a, b: run_mission(dispersed(program, a, b)))
-    args = (jnp.asarray(kt), jnp.asarray(ki))
-    compiled, trace_s, compile_s = compile_timed(fn, *args)
+def bench_batch(program, args, disperse, description, repeats):
+    """Section 2; returns ``(batched result, trajectories per second, median seconds, steps the batch pays,
+    compile seconds, steps per phase)``."""
+    fn = jax.vmap(lambda a: run_mission(disperse(program, a)))
+    n = batch_size(args)
+    compiled, trace_s, compile_s = compile_timed(fn, args)
     start = time.perf_counter()
-    jax.block_until_ready(compiled(*args))
+    result = jax.block_until_ready(compiled(args))
     first_s = time.perf_counter() - start
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        result = jax.block_until_ready(compiled(*args))
+        result = jax.block_until_ready(compiled(args))
         times.append(time.perf_counter() - start)
-    result, run_s = jax.device_get(result), statistics.median(times)
+    result, run_s = jax.device_get(result), statistics.median(times) if times else first_s
     status = np.asarray(result.status)
-    rate = kt.size / run_s
+    rate = n / run_s
     lay = program.layout
     s1 = lay.event_names.index("S1")
     steps = np.asarray(result.log.steps)  # (batch, slot): steps of the phase that ended in each slot
@@ -169,8 +195,8 @@ def bench_batch(program, kt, ki, repeats):
     phase = np.asarray(result.log.index)[:, slot]
     ended = lay.event_names[int(np.bincount(phase[phase >= 0]).argmax())] if np.any(phase >= 0) else "?"
     worst = steps[:, slot]
-    print(f"\n2. {kt.size} dispersed missions under jax.jit(jax.vmap(...)) (thrust from E4 on and Isp of all stages "
-          f"+-{100 * DISPERSION:g} %,\n   uniform, seed {SEED}; output grid off: output.dt = 0)")
+    print(f"\n2. {n} dispersed missions under jax.jit(jax.vmap(...)): {description}; output grid off: "
+          "output.dt = 0")
     row_compile(trace_s, compile_s)
     row("first call after compile [s]", f"{first_s:.2f}")
     row(f"steady-state run, median of {repeats} [s]", f"{run_s:.2f}")
@@ -178,6 +204,9 @@ def bench_batch(program, kt, ki, repeats):
     for code in sorted(set(status.tolist()) - {0}):
         row(f"  status {code} ({STATUS[code]})", f"{np.sum(status == code)}")
     row("samples where S1 fired (event path differs)", f"{int(np.sum(np.asarray(result.fired)[:, s1]))}")
+    if "F5" in lay.event_names:
+        row("samples where F5 fired (stage-3 terminal freeze before cut-off or burn-out)",
+            f"{int(np.sum(np.asarray(result.fired)[:, lay.event_names.index('F5')]))}")
     row("solver steps per mission: median / max", f"{int(np.median(steps.sum(axis=1)))} / {steps.sum(axis=1).max()}")
     row("steps the batch pays (sum over slots of the batch maximum)", f"{steps.max(axis=0).sum()}")
     row(f"costliest phase (slot {slot}, ending at {ended}): steps median / max", f"{int(np.median(worst))} / "
@@ -186,8 +215,10 @@ def bench_batch(program, kt, ki, repeats):
     row("  samples with > 1000 steps in that phase", f"{np.sum(slow)}")
     if slow.any() and not slow.all():
         row("steps the batch would pay without those samples", f"{steps[~slow].max(axis=0).sum()}")
+    table = steps_per_phase(lay.event_names, result.log.index, steps)
+    row_steps_per_phase(table)
     row("trajectories per second", f"{rate:,.1f}")
-    return result, rate, run_s, int(steps.max(axis=0).sum()), trace_s + compile_s
+    return result, rate, run_s, int(steps.max(axis=0).sum()), trace_s + compile_s, table
 
 
 def event_dt(times, jax_times, names):
@@ -220,7 +251,7 @@ def calibrate(fly, target, reference):
     return last
 
 
-def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
+def bench_baselines(program, spec, nominal, batch, twin_factors, n_loop, n_dp5):
     """Section 3; returns a dict of figures."""
     names = list(program.layout.event_names)
     jax_times = np.asarray(nominal.event_time)
@@ -276,7 +307,7 @@ def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
         f"{event_dt(run['event_time'], jax_times, names):.2e}")
     times, worst_dt, worst_da, paths_differ = [], 0.0, 0.0, 0
     for i in range(n_loop):
-        m = _fourstage.Mission(DECK, kt[i], ki[i])
+        m = _fourstage.Mission(DECK, twin_factors(i))
         start = time.perf_counter()
         r = m.run_scipy(method, rtol, atol)
         times.append(time.perf_counter() - start)
@@ -301,7 +332,7 @@ def bench_baselines(program, spec, nominal, batch, kt, ki, n_loop, n_dp5):
         f"{err_b:.3e}; {run_b['steps']}; {run_b['nfev']}")
     row("   nominal: max |dt_event| vs JAX run [s]", f"{event_dt(run_b['event_time'], jax_times, names):.2e}")
     threads = numba.get_num_threads()
-    missions = [_fourstage.Mission(DECK, kt[i], ki[i]) for i in range(n_dp5)]
+    missions = [_fourstage.Mission(DECK, twin_factors(i)) for i in range(n_dp5)]
     start = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
         runs = list(pool.map(lambda m: m.run_dp5(rtol_b, atol_b), missions))
@@ -338,6 +369,8 @@ def main():
     parser.add_argument("--repeats", type=int, default=5, help="timed calls behind the single-mission median")
     parser.add_argument("--batch-repeats", type=int, default=1,
                         help="timed batch calls (after one untimed-for-the-median first call)")
+    parser.add_argument("--dispersion", choices=("population", "thrust-isp"), default="population",
+                        help="the issue-7 population on every stage (default), or the older thrust/Isp-only study")
     args = parser.parse_args()
     n_loop, n_dp5 = min(args.baseline_runs, args.batch), min(args.dp5_runs, args.batch)
     wall = time.perf_counter()
@@ -346,9 +379,11 @@ def main():
     program, nominal, run_s, compile_total = bench_single(args.repeats)
     spec = load_deck(DECK)
     program_off = build_mission(with_solver(spec))
-    kt, ki = dispersions(args.batch)
-    batch, vmap_rate, batch_s, steps_paid, _ = bench_batch(program_off, kt, ki, args.batch_repeats)
-    cost_1, cost_b = vector_field_cost_us(program_off, kt, ki)
+    n_stages = int(np.asarray(program_off.models.mass.dry_masses).shape[0])
+    disp_args, disperse, twin_factors, description = dispersions(args.dispersion, args.batch, n_stages)
+    batch, vmap_rate, batch_s, steps_paid, _, phase_steps = bench_batch(program_off, disp_args, disperse,
+                                                                         description, args.batch_repeats)
+    cost_1, cost_b = vector_field_cost_us(program_off, disp_args, disperse)
     evals = TSIT5_STAGES * steps_paid
     per_traj_us = 1e6 * batch_s / args.batch
     physics = evals * cost_b / per_traj_us
@@ -358,7 +393,7 @@ def main():
     row("batch cost per trajectory [us]; vector field (evals x member cost)",
         f"{per_traj_us:,.0f}; {evals * cost_b:,.0f} = {100 * physics:.0f} %")
 
-    fig = bench_baselines(program_off, spec, nominal, batch, kt, ki, n_loop, n_dp5)
+    fig = bench_baselines(program_off, spec, nominal, batch, twin_factors, n_loop, n_dp5)
     a, b = fig["scipy_numba"], fig["numba_dp5"]
     print("\n4. Summary (trajectories per second; baselines at the JAX run's nominal final-position accuracy)")
     row("diffrax + vmap (whole batch)", f"{vmap_rate:,.1f}")
@@ -374,7 +409,7 @@ def main():
     row("vector-field share of the batch's time", f"{100 * physics:.0f} %")
     row("total wall time of this script [s]", f"{time.perf_counter() - wall:.0f}")
     finish("bench_mission", env, dict(
-        batch=args.batch,
+        batch=args.batch, dispersion=args.dispersion, steps_per_phase=phase_steps,
         rates=dict(vmap=vmap_rate, scipy_numba_median=a["rate_median"], scipy_numba_total=a["rate_total"],
                    numba_dp5=b["rate"], scipy_python=fig["scipy_python"]["rate"], single_jit=1.0 / run_s),
         ratios=dict(vmap_over_scipy_numba=vmap_rate / a["rate_median"], vmap_over_numba_dp5=vmap_rate / b["rate"],

@@ -15,34 +15,39 @@ Reported: the fraction of samples that reach a parking orbit with both apsides w
 sample's reason (executive status, or stage-3 burnout before the guidance cut-off, or an orbit off target),
 solver steps per phase (median and max over the population; under ``vmap`` each phase costs its slowest
 member), and trajectories per second (steady state: every chunk run once with the program compiled beforehand,
-results fetched). The load average is printed with every timing: the machine is shared.
+results fetched). The load average is printed with every timing: the machine is shared. Last line:
+``BENCH_SUMMARY {...}`` (JSON, as the other benchmarks; ``benchmarks/_common.py``).
 """
 
 import argparse
 import dataclasses
-import os
 import sys
 import time
 from importlib import resources
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared helpers beside this script
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flightsim_jax  # noqa: E402,F401  (turns on float64)
-from flightsim_jax.analysis import disperse_population, population_factors  # noqa: E402
+from flightsim_jax.analysis import POPULATION_3SIGMA, disperse_population, population_factors  # noqa: E402
 from flightsim_jax.executive.trajectory import STATUS, run_mission  # noqa: E402
 from flightsim_jax.mission.build import build_mission  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
 
+from _common import (compile_timed, finish, load, report_environment, row, row_compile,  # noqa: E402
+                     row_steps_per_phase, steps_per_phase)
+
 PARKING = 185.0e3  # [m]
 WINDOW = 5.0e3  # [m]
+PERCENTILES = (0, 0.15, 2.5, 50, 97.5, 99.85, 100)
 
 
-def load(deck):
+def load_program(deck):
+    """The deck (a path, or the name of a bundled deck) compiled with the output grid off."""
     path = Path(deck) if Path(deck).exists() else resources.files("flightsim_jax").joinpath(f"missions/{deck}")
     spec = load_deck(path)
     spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
@@ -50,25 +55,26 @@ def load(deck):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--deck", default="four_stage.toml")
-    ap.add_argument("--samples", type=int, default=2000)
-    ap.add_argument("--chunk", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=7)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--deck", default="four_stage.toml", help="a deck file, or the name of a bundled deck")
+    ap.add_argument("--samples", type=int, default=2000, help="population size (a multiple of --chunk)")
+    ap.add_argument("--chunk", type=int, default=1000, help="samples per compiled, vmapped call")
+    ap.add_argument("--seed", type=int, default=7, help="root PRNG seed of population_factors")
     args = ap.parse_args()
-    print(f"deck {args.deck}, {args.samples} samples in chunks of {args.chunk}, seed {args.seed}; "
-          f"load {os.getloadavg()}", flush=True)
-    program = load(args.deck)
+    if args.samples % args.chunk:
+        raise SystemExit("--samples must be a multiple of --chunk")
+    wall_start = time.perf_counter()
+    env = report_environment()
+    program = load_program(args.deck)
     names = program.layout.event_names
     n_stages = int(np.asarray(program.models.mass.dry_masses).shape[0])
-    run = jax.jit(jax.vmap(lambda f: run_mission(disperse_population(program, f))))
-    chunks = [population_factors(args.seed, min(args.chunk, args.samples - s), n_stages, first=s)
-              for s in range(0, args.samples, args.chunk)]
-    start = time.perf_counter()
-    compiled = run.lower(chunks[0]).compile()
-    print(f"compile {time.perf_counter() - start:.1f} s, load {os.getloadavg()}", flush=True)
-    if chunks[-1].cd.shape[0] != args.chunk:
-        raise SystemExit("--samples must be a multiple of --chunk")
+    print(f"\nPopulation: deck {args.deck}, {args.samples} samples in chunks of {args.chunk}, seed {args.seed}; "
+          "3-sigma " + ", ".join(f"{k} {100 * v:g} %" for k, v in POPULATION_3SIGMA.items()))
+    chunks = [population_factors(args.seed, args.chunk, n_stages, first=s) for s in range(0, args.samples, args.chunk)]
+    compiled, trace_s, compile_s = compile_timed(jax.vmap(lambda f: run_mission(disperse_population(program, f))),
+                                                 chunks[0])
+    row_compile(trace_s, compile_s)
+    row("  load average after compile", load())
     start = time.perf_counter()
     results = [jax.device_get(compiled(c)) for c in chunks]  # compiled already: steady state
     wall = time.perf_counter() - start
@@ -90,30 +96,39 @@ def main():
     burnout3 = float(program.models.mass.payload_mass) + dry[:, 2:].sum(1) + prop[:, 3:].sum(1)
     m5 = np.asarray(res.log.minus.m)[rows, slot5]
     burnt = has5 & (m5 - burnout3 < 1.0)
-    print(f"\nsuccess (both apsides within {WINDOW / 1e3:.0f} km of {PARKING / 1e3:.0f} km at E5+): "
-          f"{ok.sum()} / {n} = {100 * ok.mean():.2f} %")
-    for code in sorted(set(status[~ok])):
+    row(f"success (both apsides within {WINDOW / 1e3:.0f} km of {PARKING / 1e3:.0f} km at E5+)",
+        f"{ok.sum()} / {n} = {100 * ok.mean():.2f} %")
+    failures = {}
+    for code in sorted(set(status[~ok].tolist())):
         sel = (~ok) & (status == code)
-        print(f"  not on target, status {code} ({STATUS[int(code)]}): {sel.sum()}, of which stage-3 burn-out before "
-              f"cut-off {np.sum(sel & burnt)}, no E5 {np.sum(sel & ~has5)}")
-    q = [0, 0.15, 2.5, 50, 97.5, 99.85, 100]
-    fin = has5
-    print("apsides at E5+ [km] percentiles " + " ".join(f"{x:g}" for x in q))
-    for lab, v in (("apoapsis ", apo), ("periapsis", peri)):
-        print(f"  {lab} " + " ".join(f"{x / 1e3:9.3f}" for x in np.percentile(v[fin], q)))
-    print(f"  apoapsis - 185 km: mean {np.mean(apo[fin] - PARKING):.1f} m, std {np.std(apo[fin]):.1f} m; "
-          f"periapsis: mean {np.mean(peri[fin] - PARKING):.1f} m, std {np.std(peri[fin]):.1f} m")
+        failures[STATUS[int(code)]] = dict(count=int(sel.sum()), stage3_burnout=int(np.sum(sel & burnt)),
+                                          no_e5=int(np.sum(sel & ~has5)))
+        row(f"  not on target, status {code} ({STATUS[int(code)]}): count; stage-3 burn-out before cut-off; no E5",
+            f"{sel.sum()}; {np.sum(sel & burnt)}; {np.sum(sel & ~has5)}")
+    row("apsides at E5+ [km], percentiles", " ".join(f"{x:>9g}" for x in PERCENTILES))
+    apsides = {}
+    for label, v in (("apoapsis", apo), ("periapsis", peri)):
+        pct = np.percentile(v[has5], PERCENTILES) if has5.any() else np.full(len(PERCENTILES), np.nan)
+        apsides[label] = dict(percentiles_m=pct.tolist(), mean_minus_185km_m=float(np.mean(v[has5] - PARKING)),
+                              std_m=float(np.std(v[has5])))
+        row(f"  {label}", " ".join(f"{x / 1e3:9.3f}" for x in pct))
+        row(f"  {label} - 185 km: mean; std [m]", f"{apsides[label]['mean_minus_185km_m']:.1f}; "
+            f"{apsides[label]['std_m']:.1f}")
     steps = np.asarray(res.log.steps)
-    print("steps per phase (phase ending at the event): median, max, max/median")
-    for k, name in enumerate(names[1:], start=1):
-        s = steps[index == k]
-        if s.size:
-            med = float(np.median(s))
-            print(f"  {name:4s} fired in {s.size:5d}: median {med:7.1f}  max {s.max():6d}  "
-                  f"ratio {s.max() / max(med, 1):5.2f}")
-    print(f"  total steps per mission: median {np.median(steps.sum(1)):.0f}, max {steps.sum(1).max()}")
-    print(f"\nrate: {n / wall:.1f} trajectories/s ({wall:.1f} s for {n}); "
-          f"load {os.getloadavg()}; jax {jax.__version__}, {os.cpu_count()} cores, device {jax.devices()[0]}")
+    table = steps_per_phase(names, index, steps)
+    row_steps_per_phase(table)
+    row("solver steps per mission: median / max", f"{np.median(steps.sum(1)):.0f} / {steps.sum(1).max()}")
+    row("steps the batch pays per chunk (sum over slots of the chunk maximum): max over chunks",
+        f"{max(int(np.asarray(r.log.steps).max(axis=0).sum()) for r in results)}")
+    rate = n / wall
+    row(f"trajectories per second (steady state, {len(chunks)} chunk(s), {wall:.1f} s)", f"{rate:,.1f}")
+    row("  load average after the run", load())
+    row("total wall time of this script [s]", f"{time.perf_counter() - wall_start:.0f}")
+    finish("bench_population", env, dict(
+        deck=args.deck, samples=n, chunk=args.chunk, seed=args.seed, three_sigma=POPULATION_3SIGMA,
+        success_fraction=float(ok.mean()), failures=failures, apsides_e5_plus=apsides, steps_per_phase=table,
+        steps_per_mission=dict(median=float(np.median(steps.sum(1))), max=int(steps.sum(1).max())),
+        rate=rate, compile_s=trace_s + compile_s))
 
 
 if __name__ == "__main__":

@@ -1,9 +1,12 @@
 """Checks of the benchmarks' baselines (run explicitly: ``pytest benchmarks/test_baselines.py``).
 
 * ``_fourstage``: the twin's state derivative against the library's vector field (``flightsim_jax.dynamics.evaluate``
-  with the deck's models built from the public model classes) for each guidance law, below and above 86 km,
-  and its U.S. 1976 pressure / density / speed of sound against the library's atmosphere model. The twin runs
-  interpreted here (``jit=False``: the same source numba compiles), so no numba compile is needed.
+  with the deck's models built from the public model classes) for each guidance law of the deck (constant
+  attitude, zero lift, PEG/UPFG ascent, terminal-safe velocity required and its frozen terminal phase), below and
+  above 86 km, and the guidance outputs the criteria read (|v_go|, t_go, v_go along body x); the dispersed twin
+  (the population factors on every stage) against ``disperse_population`` of the compiled deck; its U.S. 1976
+  pressure / density / speed of sound against the library's atmosphere model. The twin runs interpreted here
+  (``jit=False``: the same source numba compiles), so no numba compile is needed.
 * ``_dopri5``: 5th-order convergence on a Kepler orbit and an event time located to the root finder's bracket.
 """
 
@@ -14,6 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
@@ -23,7 +27,13 @@ import flightsim_jax  # noqa: E402,F401  (float64)
 from flightsim_jax import Models, State, Table1D  # noqa: E402
 from flightsim_jax.dynamics import ThreeDOFAttitude, evaluate  # noqa: E402
 from flightsim_jax.environment import EllipsoidalEarth, J2Gravity, US1976Atmosphere  # noqa: E402
-from flightsim_jax.gnc.guidance import ConstantAttitude, VelocityRequired, ZeroLift, launch_frame  # noqa: E402
+from flightsim_jax._math.quaternion import quat_from_euler321, rotate  # noqa: E402
+from flightsim_jax.analysis import disperse_population, population_factors  # noqa: E402
+from flightsim_jax.gnc.guidance import (ConstantAttitude, TerminalVelocityRequired, VelocityRequired,  # noqa: E402
+                                        ZeroLift, launch_frame)
+from flightsim_jax.gnc.peg import AscentGuidance  # noqa: E402
+from flightsim_jax.mission.build import build_mission  # noqa: E402
+from flightsim_jax.mission.deck import load_deck  # noqa: E402
 from flightsim_jax.vehicle import MachTableDrag, RocketEngine, StagedMass  # noqa: E402
 
 import _dopri5  # noqa: E402
@@ -50,10 +60,11 @@ def _state(alt, speed, gamma_deg, m):
 
 
 def _library(models, t, x):
+    """``(dx/dt as the twin's 8-vector, the library's outputs)`` of ``evaluate`` at the twin's state ``x``."""
     y = State(jnp.asarray(x[0:3]), jnp.asarray(x[3:6]), jnp.array([1.0, 0.0, 0.0, 0.0]), jnp.zeros(3),
               jnp.asarray(x[6]), {"angular_rate": jnp.asarray(x[7])})
-    dy, _ = evaluate(jnp.asarray(t), y, models)
-    return np.concatenate([np.asarray(dy.r), np.asarray(dy.v), [float(dy.m), float(dy.extras["angular_rate"])]])
+    dy, out = evaluate(jnp.asarray(t), y, models)
+    return np.concatenate([np.asarray(dy.r), np.asarray(dy.v), [float(dy.m), float(dy.extras["angular_rate"])]]), out
 
 
 def _models(twin, guidance, stage, rocket, area):
@@ -67,16 +78,48 @@ def _models(twin, guidance, stage, rocket, area):
                   rotational=ThreeDOFAttitude())
 
 
+def _ascent(twin):
+    """The library's AscentGuidance with the deck's E3 inputs (the twin reads the same file on its own)."""
+    g = twin.events["E3"]["inputs"]["guidance"]
+    return AscentGuidance(target_radius=g["target_radius"], target_speed=g["target_speed"],
+                          target_flight_path_angle=g["target_flight_path_angle"], thrust=jnp.asarray(g["thrust"]),
+                          isp=jnp.asarray(g["isp"]), ignition_mass=jnp.asarray(g["ignition_mass"]),
+                          burnout_mass=jnp.asarray(g["burnout_mass"]), stage=jnp.asarray(g["stage"]))
+
+
+Q_FROZEN = np.asarray(quat_from_euler321(0.01, 0.2, 1.5))  # an attitude to freeze (body x 11 deg above east-ish)
+
 CASES = {
-    # name: (guidance setting for the twin, library guidance, stage, rocket, area, t, state)
-    "constant_attitude_launch": ("E1", lambda: ConstantAttitude(
+    # name: (event whose guidance the twin takes, library guidance (of the twin), stage, rocket, area, t, state)
+    "constant_attitude_launch": ("E1", lambda tw: ConstantAttitude(
         launch_frame(EllipsoidalEarth(), math.radians(28.562), math.radians(-80.577)), 0.0,
         math.radians(88.35), math.radians(90.0)), 0, (10.0e6, 265.0, 7.0), 21.0, 30.0, (3e3, 700.0, 80.0, 6e5)),
-    "zero_lift_lower": ("E2", ZeroLift, 0, (10.0e6, 265.0, 7.0), 21.0, 80.0, (45e3, 2000.0, 30.0, 3e5)),
-    "zero_lift_upper": ("E2", ZeroLift, 1, (2.34e6, 302.0, 2.4), 7.3, 200.0, (120e3, 4500.0, 10.0, 8e4)),
-    "velocity_required": ("E4", lambda: VelocityRequired(6563137.0, 445.0e3, 2.0, 2.5), 2,
+    "zero_lift_lower": ("E2", lambda tw: ZeroLift(), 0, (10.0e6, 265.0, 7.0), 21.0, 80.0, (45e3, 2000.0, 30.0, 3e5)),
+    "zero_lift_upper": ("E2", lambda tw: ZeroLift(), 1, (2.34e6, 302.0, 2.4), 7.3, 200.0, (120e3, 4500.0, 10.0, 8e4)),
+    # PEG/UPFG on stage 2: early (far from the target, drag on), mid-burn and near burn-out (t_go over two stages)
+    "ascent_early": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 100.0, (60e3, 2200.0, 25.0, 1.6e5)),
+    "ascent_mid": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 160.0, (120e3, 3500.0, 12.0, 1.1e5)),
+    "ascent_late": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 230.0, (160e3, 5200.0, 4.0, 6.2e4)),
+    "velocity_required": ("E4", lambda tw: VelocityRequired(6563137.0, 445.0e3, 316.0), 2,
                           (445.0e3, 316.0, 1.0), 7.3, 300.0, (170e3, 7000.0, 0.5, 3.0e4)),
+    # near cut-off: T = t_go of a few seconds, the radial law's gains large
+    "velocity_required_terminal_gains": ("E4", lambda tw: VelocityRequired(6563137.0, 445.0e3, 316.0), 2,
+                                         (445.0e3, 316.0, 1.0), 7.3, 460.0, (184.6e3, 7770.0, 0.02, 2.1e4)),
+    "velocity_required_frozen": ("F5", lambda tw: TerminalVelocityRequired(Q_FROZEN, 6563137.0, 445.0e3, 316.0), 2,
+                                 (445.0e3, 316.0, 1.0), 7.3, 466.0, (184.9e3, 7785.0, 0.01, 2.05e4)),
 }
+
+
+def _twin_guidance(twin, event, t, x, cfg):
+    """The twin's guidance configuration after ``event``'s inputs at (t, x); the frozen law takes body x of
+    :data:`Q_FROZEN` (the library's "event_attitude" is the acting attitude, not the twin's to choose here)."""
+    law = next(p for p in twin.phases if p["name"] == event)["set"]["guidance"]
+    if law[0] == "constant_attitude":
+        _, c = twin.apply(0, 0.0, x, dict(cfg))
+        return c["guidance"]
+    if law[0] == "velocity_required_terminal":
+        return (law[0], tuple(np.asarray(rotate(jnp.asarray(Q_FROZEN), jnp.array([1.0, 0.0, 0.0])))) + law[1])
+    return (law[0], tuple(law[1]) if len(law) > 1 else ())
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -84,21 +127,54 @@ def test_twin_derivative_matches_library(twin, case):
     event, guidance, stage, rocket, area, t, (alt, speed, gamma, m) = CASES[case]
     x = _state(alt, speed, gamma, m)
     cfg = dict(stage=stage, rocket=rocket, area=area, guidance=None)
-    s = next(p for p in twin.phases if p["name"] == event)["set"]
-    law = s["guidance"]
-    if law[0] == "constant_attitude":
-        _, c = twin.apply(0, 0.0, x, dict(cfg))
-        cfg["guidance"] = c["guidance"]
-    else:
-        cfg["guidance"] = (law[0], tuple(law[1]) if len(law) > 1 else (0.0,) * 4)
-    rhs = fs.make_functions(cfg["guidance"][0], jit=False)[0]
-    mine = np.asarray(rhs(t, x, twin.par(cfg)))
-    ref = _library(_models(twin, guidance(), stage, rocket, area), t, x)
+    cfg["guidance"] = _twin_guidance(twin, event, t, x, cfg)
+    rhs, qty, _, command = fs.make_functions(cfg["guidance"][0], jit=False)
+    par = twin.par(cfg)
+    mine = np.asarray(rhs(t, x, par))
+    ref, out = _library(_models(twin, guidance(twin), stage, rocket, area), t, x)
     # dr/dt = v exactly; dv/dt to rounding of a few-term sum of ~10 m/s^2 terms; dm/dt; d(angle)/dt
     np.testing.assert_allclose(mine[0:3], ref[0:3], rtol=0, atol=1e-12)
     np.testing.assert_allclose(mine[3:6], ref[3:6], rtol=0, atol=3e-12)
     np.testing.assert_allclose(mine[6], ref[6], rtol=1e-14)
     np.testing.assert_allclose(mine[7], ref[7], rtol=1e-13)
+    # the guidance outputs the criteria read (E5: v_go along body x; F5: t_go; |v_go|)
+    u = np.asarray(command(t, x, par))
+    if cfg["guidance"][0] not in ("constant_attitude", "zero_lift"):
+        q = np.asarray(qty(t, x, par))
+        np.testing.assert_allclose(q[fs.Q_VGO], float(out.guidance.v_go_magnitude), rtol=1e-13)
+        np.testing.assert_allclose(q[fs.Q_TGO], float(out.guidance.t_go), rtol=1e-13)
+        np.testing.assert_allclose(q[fs.Q_VGO_AXIAL], float(out.guidance.v_go_axial), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(u[0:3], np.asarray(rotate(out.q_eci_body, jnp.array([1.0, 0.0, 0.0]))),
+                                   rtol=0, atol=3e-15)
+
+
+@pytest.fixture(scope="module")
+def population():
+    """The bundled deck compiled, and 3 samples of the issue-7 population factors."""
+    return build_mission(load_deck(DECK)), jax.device_get(population_factors(5, 3, 4))
+
+
+@pytest.mark.parametrize("i", range(3))
+def test_dispersed_twin_matches_disperse_population(population, i):
+    """The twin with the population factors of sample ``i`` against the library's ``disperse_population`` of the
+    compiled deck, at liftoff (E1's models: stage-1 thrust and Isp, all dry and propellant masses through the
+    liftoff mass and the propellant left, C_D table, density) 3 km up at Mach ~2: the state derivative, the
+    propellant criterion, the initial mass."""
+    program, factors = population
+    f = {k: np.asarray(getattr(factors, k))[i] for k in ("thrust", "isp", "dry_mass", "propellant", "cd", "density")}
+    twin = fs.Mission(DECK, factors=f, jit=False)
+    p = disperse_population(program, jax.tree.map(lambda a: a[i], factors))
+    x0 = twin.initial_state()
+    np.testing.assert_allclose(x0[6], float(p.y0.m), rtol=1e-15)
+    np.testing.assert_allclose(x0[0:3], np.asarray(p.y0.r), rtol=0, atol=1e-8)
+    x = _state(3e3, 700.0, 80.0, 6.0e5)
+    _, cfg = twin.apply(0, 0.0, x, dict(stage=0, rocket=None, area=0.0))
+    rhs, qty = fs.make_functions(cfg["guidance"][0], jit=False)[0:2]
+    mine = np.asarray(rhs(30.0, x, twin.par(cfg)))
+    ref, out = _library(p.models, 30.0, x)
+    np.testing.assert_allclose(mine[3:6], ref[3:6], rtol=0, atol=3e-12)
+    np.testing.assert_allclose(mine[6], ref[6], rtol=1e-14)
+    np.testing.assert_allclose(qty(30.0, x, twin.par(cfg))[fs.Q_PROPELLANT], float(out.mass.propellant), rtol=1e-14)
 
 
 @pytest.mark.parametrize("alt", [-500.0, 5e3, 30e3, 60e3, 85.9e3, 86.1e3, 99e3, 150e3, 400e3, 999e3, 1.5e6])
