@@ -137,15 +137,18 @@ def test_twin_derivative_matches_library(twin, case):
     np.testing.assert_allclose(mine[3:6], ref[3:6], rtol=0, atol=3e-12)
     np.testing.assert_allclose(mine[6], ref[6], rtol=1e-14)
     np.testing.assert_allclose(mine[7], ref[7], rtol=1e-13)
-    # the guidance outputs the criteria read (E5: v_go along body x; F5: t_go; |v_go|)
+    # the guidance outputs the criteria read (E5: v_go along body x; F5: t_go; |v_go|) and the thrust axis (the
+    # library's passes through pitch / yaw and a quaternion). Measured: |v_go|, t_go within 2.2e-15 relative,
+    # v_go_axial within 9e-16 |v_go|, the axis within 4.6e-15 (UPFG late in stage 2)
     u = np.asarray(command(t, x, par))
+    np.testing.assert_allclose(u[0:3], np.asarray(rotate(out.q_eci_body, jnp.array([1.0, 0.0, 0.0]))),
+                               rtol=0, atol=1.5e-14)
     if cfg["guidance"][0] not in ("constant_attitude", "zero_lift"):
         q = np.asarray(qty(t, x, par))
-        np.testing.assert_allclose(q[fs.Q_VGO], float(out.guidance.v_go_magnitude), rtol=1e-13)
-        np.testing.assert_allclose(q[fs.Q_TGO], float(out.guidance.t_go), rtol=1e-13)
-        np.testing.assert_allclose(q[fs.Q_VGO_AXIAL], float(out.guidance.v_go_axial), rtol=0, atol=1e-10)
-        np.testing.assert_allclose(u[0:3], np.asarray(rotate(out.q_eci_body, jnp.array([1.0, 0.0, 0.0]))),
-                                   rtol=0, atol=3e-15)
+        v_go = float(out.guidance.v_go_magnitude)
+        np.testing.assert_allclose(q[fs.Q_VGO], v_go, rtol=7e-15)
+        np.testing.assert_allclose(q[fs.Q_TGO], float(out.guidance.t_go), rtol=7e-15)
+        np.testing.assert_allclose(q[fs.Q_VGO_AXIAL], float(out.guidance.v_go_axial), rtol=0, atol=3e-15 * v_go)
 
 
 @pytest.fixture(scope="module")
