@@ -100,11 +100,12 @@ CASES = {
     "ascent_early": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 100.0, (60e3, 2200.0, 25.0, 1.6e5)),
     "ascent_mid": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 160.0, (120e3, 3500.0, 12.0, 1.1e5)),
     "ascent_late": ("E3", _ascent, 1, (2.34e6, 302.0, 2.4), 7.3, 230.0, (160e3, 5200.0, 4.0, 6.2e4)),
+    # the radial law off its +-0.97 clip in both (radial thrust fraction 0.2 and 0.4): mid-burn, and near cut-off
+    # (t_go 3.6 s, just above the freeze: the gains ~1/T^2 large)
     "velocity_required": ("E4", lambda tw: VelocityRequired(6563137.0, 445.0e3, 316.0), 2,
-                          (445.0e3, 316.0, 1.0), 7.3, 300.0, (170e3, 7000.0, 0.5, 3.0e4)),
-    # near cut-off: T = t_go of a few seconds, the radial law's gains large
+                          (445.0e3, 316.0, 1.0), 7.3, 300.0, (184.5e3, 7000.0, 0.04, 3.0e4)),
     "velocity_required_terminal_gains": ("E4", lambda tw: VelocityRequired(6563137.0, 445.0e3, 316.0), 2,
-                                         (445.0e3, 316.0, 1.0), 7.3, 460.0, (184.6e3, 7770.0, 0.02, 2.1e4)),
+                                         (445.0e3, 316.0, 1.0), 7.3, 463.0, (184.98e3, 7720.0, 0.0037, 2.1e4)),
     "velocity_required_frozen": ("F5", lambda tw: TerminalVelocityRequired(Q_FROZEN, 6563137.0, 445.0e3, 316.0), 2,
                                  (445.0e3, 316.0, 1.0), 7.3, 466.0, (184.9e3, 7785.0, 0.01, 2.05e4)),
 }
@@ -138,17 +139,19 @@ def test_twin_derivative_matches_library(twin, case):
     np.testing.assert_allclose(mine[6], ref[6], rtol=1e-14)
     np.testing.assert_allclose(mine[7], ref[7], rtol=1e-13)
     # the guidance outputs the criteria read (E5: v_go along body x; F5: t_go; |v_go|) and the thrust axis (the
-    # library's passes through pitch / yaw and a quaternion). Measured: |v_go|, t_go within 2.2e-15 relative,
-    # v_go_axial within 9e-16 |v_go|, the axis within 4.6e-15 (UPFG late in stage 2)
+    # library's passes through pitch / yaw and a quaternion). v_go = v_required - v rounds on the larger of the
+    # two, s = max(|v|, |v_go|) [m/s]; measured over the cases: |v_go| within 3e-16 s, v_go_axial within 9e-16 s,
+    # t_go within 2.8e-16 s / |v_go| relative, the axis within 4.6e-15 (UPFG late in stage 2)
     u = np.asarray(command(t, x, par))
     np.testing.assert_allclose(u[0:3], np.asarray(rotate(out.q_eci_body, jnp.array([1.0, 0.0, 0.0]))),
                                rtol=0, atol=1.5e-14)
     if cfg["guidance"][0] not in ("constant_attitude", "zero_lift"):
         q = np.asarray(qty(t, x, par))
         v_go = float(out.guidance.v_go_magnitude)
-        np.testing.assert_allclose(q[fs.Q_VGO], v_go, rtol=7e-15)
-        np.testing.assert_allclose(q[fs.Q_TGO], float(out.guidance.t_go), rtol=7e-15)
-        np.testing.assert_allclose(q[fs.Q_VGO_AXIAL], float(out.guidance.v_go_axial), rtol=0, atol=3e-15 * v_go)
+        scale = max(np.linalg.norm(x[3:6]), v_go)
+        np.testing.assert_allclose(q[fs.Q_VGO], v_go, rtol=0, atol=1e-15 * scale)
+        np.testing.assert_allclose(q[fs.Q_TGO], float(out.guidance.t_go), rtol=1e-15 * scale / v_go)
+        np.testing.assert_allclose(q[fs.Q_VGO_AXIAL], float(out.guidance.v_go_axial), rtol=0, atol=3e-15 * scale)
 
 
 @pytest.fixture(scope="module")
