@@ -205,7 +205,7 @@ def bench_batch(program, args, disperse, description, repeats):
         row(f"  status {code} ({STATUS[code]})", f"{np.sum(status == code)}")
     row("samples where S1 fired (event path differs)", f"{int(np.sum(np.asarray(result.fired)[:, s1]))}")
     if "F5" in lay.event_names:
-        row("samples where F5 fired (stage-3 terminal freeze before cut-off or burn-out)",
+        row("samples where F5 fired (stage-3 terminal freeze)",
             f"{int(np.sum(np.asarray(result.fired)[:, lay.event_names.index('F5')]))}")
     row("solver steps per mission: median / max", f"{int(np.median(steps.sum(axis=1)))} / {steps.sum(axis=1).max()}")
     row("steps the batch pays (sum over slots of the batch maximum)", f"{steps.max(axis=0).sum()}")

@@ -118,7 +118,7 @@ def main():
     table = steps_per_phase(names, index, steps)
     row_steps_per_phase(table)
     row("solver steps per mission: median / max", f"{np.median(steps.sum(1)):.0f} / {steps.sum(1).max()}")
-    row("steps the batch pays per chunk (sum over slots of the chunk maximum): max over chunks",
+    row("steps a chunk pays (sum over slots of its maximum), costliest chunk",
         f"{max(int(np.asarray(r.log.steps).max(axis=0).sum()) for r in results)}")
     rate = n / wall
     row(f"trajectories per second (steady state, {len(chunks)} chunk(s), {wall:.1f} s)", f"{rate:,.1f}")
