@@ -15,9 +15,10 @@ Sections of the printed report (``benchmarks/README.md`` says exactly what each 
    ``disperse_population``: every stage's vacuum thrust +-2 % and Isp +-1 %, dry masses +-1 %, propellant loads
    +-0.5 %, the drag table +-10 %, the density +-10 %, all 3-sigma normal); ``--dispersion thrust-isp``: the older
    study (thrust from E4 on and Isp of all stages, +-2 % uniform, numpy seed 2026, ``disperse_rocket``). The same
-   factors go to the baselines. Rate, solver steps per phase (median, max), and where the time goes: the vector field's cost per evaluation inside a compiled loop (one
-   state, and per member of a vmapped batch of states) times the RHS evaluations the batch pays (steps x 6
-   Tsit5 stages, the batch paying each phase's slowest member) against the batch's cost per trajectory.
+   factors go to the baselines. Rate, solver steps per phase (median, max), and where the time goes: the
+   vector field's cost per evaluation inside a compiled loop (one state, and per member of a vmapped batch of
+   states) times the RHS evaluations the batch pays (steps x 6 Tsit5 stages, the batch paying each phase's
+   slowest member) against the batch's cost per trajectory.
 3. Baselines on ``benchmarks/_fourstage.py``: the deck's models re-implemented in plain Python (numba-compatible),
    its event sequence as a plain list of phases, t0 logic of its own. Checked against the library on the
    nominal mission with tight tolerances on both sides (model agreement: event times, final position, final
