@@ -192,10 +192,10 @@ def bench_batch(program, args, disperse, description, repeats):
     lay = program.layout
     s1 = lay.event_names.index("S1")
     steps = np.asarray(result.log.steps)  # (batch, slot): steps of the phase that ended in each slot
-    slot = int(np.argmax(steps.max(axis=0)))
-    phase = np.asarray(result.log.index)[:, slot]
-    ended = lay.event_names[int(np.bincount(phase[phase >= 0]).argmax())] if np.any(phase >= 0) else "?"
-    worst = steps[:, slot]
+    index = np.asarray(result.log.index)  # (batch, slot): the event that ended the phase in each slot (-1: none)
+    table = steps_per_phase(lay.event_names, index, steps)
+    ended = max(table, key=lambda name: table[name]["max"])  # phases by the event ending them, not by slot
+    worst = np.where(index == lay.event_names.index(ended), steps, 0).max(axis=1)  # 0 where it did not fire
     print(f"\n2. {n} dispersed missions under jax.jit(jax.vmap(...)): {description}; output grid off: "
           "output.dt = 0")
     row_compile(trace_s, compile_s)
@@ -210,13 +210,12 @@ def bench_batch(program, args, disperse, description, repeats):
             f"{int(np.sum(np.asarray(result.fired)[:, lay.event_names.index('F5')]))}")
     row("solver steps per mission: median / max", f"{int(np.median(steps.sum(axis=1)))} / {steps.sum(axis=1).max()}")
     row("steps the batch pays (sum over slots of the batch maximum)", f"{steps.max(axis=0).sum()}")
-    row(f"costliest phase (slot {slot}, ending at {ended}): steps median / max", f"{int(np.median(worst))} / "
+    row(f"costliest phase (ending at {ended}): steps median / max", f"{table[ended]['median']:.0f} / "
         f"{worst.max()} (max_steps {lay.max_steps})")
     slow = worst > 1000
     row("  samples with > 1000 steps in that phase", f"{np.sum(slow)}")
     if slow.any() and not slow.all():
         row("steps the batch would pay without those samples", f"{steps[~slow].max(axis=0).sum()}")
-    table = steps_per_phase(lay.event_names, result.log.index, steps)
     row_steps_per_phase(table)
     row("trajectories per second", f"{rate:,.1f}")
     return result, rate, run_s, int(steps.max(axis=0).sum()), trace_s + compile_s, table
