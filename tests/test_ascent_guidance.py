@@ -195,3 +195,61 @@ def test_bad_stage_tables_refused_before_compile():
     events[2] = dataclasses.replace(e3, inputs={**e3.inputs, "guidance": bad})
     with pytest.raises(InputError, match=r"events\[2\] \(E3\)\.guidance.*AscentGuidance\.isp"):
         build_mission(dataclasses.replace(spec, events=tuple(events)))
+
+
+def _plane_flights(delta_deg):
+    """A single-stage vacuum burn to the 185 km circle (point-mass gravity, non-rotating Earth), starting 140 km
+    up at 4.7 km/s and a 7 deg climb, with the target plane turned by ``delta_deg`` about the current radius
+    (a heading change at the current position): flown once staying in the current plane (``steer_plane = 0``)
+    and once steering into the target plane (``steer_plane = 1``), one vmapped call, to t_go = 5 s."""
+    import equinox as eqx
+
+    import flightsim_jax as fs
+    from flightsim_jax.dynamics.kinematics import ThreeDOFAttitude
+    from flightsim_jax.environment.earth import EllipsoidalEarth
+    from flightsim_jax.environment.gravity import PointMassGravity
+    from flightsim_jax.gnc.peg import AscentGuidance
+    from flightsim_jax.mission.criteria import criterion
+    from flightsim_jax.vehicle.mass import RigidMass
+    from flightsim_jax.vehicle.propulsion import RocketEngine
+
+    earth = EllipsoidalEarth(omega=jnp.asarray(0.0))
+    y0 = fs.initial_state(earth, latitude_deg=28.0, longitude_deg=0.0, altitude_m=140e3, mass_kg=60e3, speed=4700.0,
+                          flight_path_angle_deg=7.0, heading_deg=90.0)
+    r, v = np.asarray(y0.r), np.asarray(y0.v)
+    h, u = np.cross(r, v), r / np.linalg.norm(r)
+    h /= np.linalg.norm(h)
+    d = np.deg2rad(delta_deg)  # Rodrigues: h turned about the radius
+    h_t = h * np.cos(d) + np.cross(u, h) * np.sin(d) + u * np.dot(u, h) * (1 - np.cos(d))
+    inclination, raan = np.arccos(h_t[2]), np.arctan2(h_t[0], -h_t[1])
+    thrust, isp = 445.0e3, 316.0
+    guide = AscentGuidance(target_radius=R_T, target_speed=V_T, thrust=jnp.array([thrust]), isp=jnp.array([isp]),
+                           ignition_mass=jnp.array([60e3]), burnout_mass=jnp.array([15e3]),
+                           target_inclination=inclination, target_raan=raan)
+    models = fs.Models(earth=earth, gravity=PointMassGravity(jnp.asarray(MU)), guidance=guide,
+                       propulsion=RocketEngine(jnp.asarray(thrust), jnp.asarray(isp)),
+                       mass=RigidMass(jnp.eye(3) * 1e4, jnp.asarray(15e3)), rotational=ThreeDOFAttitude())
+
+    def fly(steer_plane):
+        m = eqx.tree_at(lambda m: m.guidance.steer_plane, models, steer_plane)
+        sol = fs.simulate(m, y0, 1000.0, outputs=(), stop=criterion("guidance.t_go", 5.0, "falling", scale=10.0))
+        return sol.y_final.r, sol.y_final.v, sol.status
+
+    r1, v1, status = jax.vmap(fly)(jnp.array([0.0, 1.0]))
+    normals = np.cross(np.asarray(r1), np.asarray(v1))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    plane_error = np.rad2deg(np.arccos(np.clip(normals @ h_t, -1.0, 1.0)))
+    radius_error = np.linalg.norm(np.asarray(r1), axis=1) - R_T
+    return np.asarray(status), plane_error, radius_error
+
+
+def test_plane_steering_into_a_target_plane():
+    """Orbit-plane control: with the target plane turned 0.5 deg, ``steer_plane = 0`` keeps the current plane
+    (the plane error stays 0.5 deg: the test's control), ``steer_plane = 1`` steers into the target plane by
+    t_go = 5 s (measured there, before the last 5 s of thrust: 0.500 and 0.0193 deg; both radii 9.4 m from
+    the target). Breaking the plane input (steering in the current plane whatever ``steer_plane``) leaves 0.5 deg."""
+    status, plane_error, radius_error = _plane_flights(0.5)
+    assert np.all(status == 1)  # stopped on the t_go criterion
+    assert abs(plane_error[0] - 0.5) < 1e-6
+    assert plane_error[1] < 0.06
+    assert np.all(np.abs(radius_error) < 30.0)

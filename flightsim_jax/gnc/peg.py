@@ -1,8 +1,10 @@
 """Iterative explicit ascent guidance: linear-tangent steering with a time-to-go iteration over the remaining
 stages (Space Shuttle PEG / UPFG), stateless per vector-field evaluation.
 
-Frames and units: ECI, SI. ``i_h = unit(r x v)`` is the current orbit normal; the target lies in the current
-orbit plane (the plane is not steered). Time is measured from *now* (the evaluation instant).
+Frames and units: ECI, SI. ``i_h`` is the normal of the target orbit plane: the current orbit normal
+``unit(r x v)`` (the plane is not steered), or a given target normal, which UPFG then steers into (the target
+point lies in the target plane, so ``v_go`` and ``r_go`` carry the out-of-plane velocity and position to
+null). Time is measured from *now* (the evaluation instant).
 
 The thrust of the remaining burn is a sequence of constant-thrust, constant-Isp stages: stage ``i`` burns
 from ``m0_i`` (the navigated mass for the burning stage, ``ignition_mass[i]`` for later ones) down to at most
@@ -42,7 +44,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._checks import InputError, check_positive
+from .._checks import InputError, check_positive, is_concrete
 from .._math.quaternion import safe_norm, safe_unit
 from ..vehicle.propulsion import G0
 from ._base import AbstractGuidance
@@ -90,14 +92,22 @@ def _target(r_p, i_h, target_radius, target_speed, gamma):
     return target_radius * i_x, target_speed * (jnp.sin(gamma) * i_x + jnp.cos(gamma) * i_z), i_z
 
 
+def orbit_normal(inclination, raan):
+    """Unit normal (ECI) of the orbit plane of ``inclination`` and right ascension of the ascending node
+    ``raan`` [rad] (measured in the ECI equator from ECI x): ``(sin i sin Ω, -sin i cos Ω, cos i)``."""
+    si = jnp.sin(inclination)
+    return jnp.stack([si * jnp.sin(raan), -si * jnp.cos(raan), jnp.cos(inclination)])
+
+
 def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target_radius, target_speed, gamma,
-         passes):
-    """Stateless UPFG (module docstring): ``passes`` cycles from a cold start.
+         passes, target_normal=None):
+    """Stateless UPFG (module docstring): ``passes`` cycles from a cold start; into the plane of unit normal
+    ``target_normal`` (ECI) when given, else in the current orbit plane.
 
     Returns a dict: ``direction`` (unit thrust direction now, ECI), ``v_go`` [m/s] (ECI), ``t_go`` [s] and
     ``t_go_history`` (``(passes + 1,)``: the cold-start estimate, then after each cycle) [s].
     """
-    i_h = safe_unit(jnp.cross(r, v))
+    i_h = safe_unit(jnp.cross(r, v)) if target_normal is None else target_normal
     g0 = _point_gravity(mu, r)
     burns = lambda dv: stage_burns(dv, mass, stage, thrust, isp, ignition_mass, burnout_mass)  # noqa: E731
     # cold start: the target velocity at the current radius direction sets a first t_go; the burn-out point
@@ -140,7 +150,10 @@ def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target
 class AscentGuidance(AbstractGuidance):
     """Iterative explicit ascent guidance (PEG/UPFG linear-tangent steering, module docstring) to insertion at
     radius ``target_radius`` [m], speed ``target_speed`` [m/s] and flight-path angle
-    ``target_flight_path_angle`` [rad] (inertial, above the local horizontal) in the current orbit plane.
+    ``target_flight_path_angle`` [rad] (inertial, above the local horizontal), in the current orbit plane or,
+    with ``steer_plane = 1``, in the plane of ``target_inclination`` and ``target_raan`` [rad] (ECI; see
+    :func:`orbit_normal`). ``steer_plane`` between 0 and 1 blends the two normals (a continuous input, so that
+    it can be dispersed or differentiated like any other; decks use 0 or 1).
 
     The remaining stages are inputs (the values the flight software assumes; set them at events as the
     vehicle stages): vacuum ``thrust`` [N], ``isp`` [s], ``ignition_mass`` [kg] (mass at ignition, after the
@@ -173,6 +186,9 @@ class AscentGuidance(AbstractGuidance):
     ignition_mass: jnp.ndarray = _param()  # mass at each stage's ignition [kg], (n,)
     burnout_mass: jnp.ndarray = _param()  # mass at each stage's burn-out [kg], (n,)
     target_flight_path_angle: jnp.ndarray = _param(0.0)  # [rad]
+    steer_plane: jnp.ndarray = _param(0.0)  # 1: steer into the target plane below; 0: stay in the current plane
+    target_inclination: jnp.ndarray = _param(0.0)  # of the target plane [rad]
+    target_raan: jnp.ndarray = _param(0.0)  # of the target plane, from ECI x [rad]
     stage: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(0))  # burning stage index [-]
     tolerance: jnp.ndarray = _param(1e-3)  # relative t_go change of the last pass that counts as converged [-]
     throttle: jnp.ndarray = _param(1.0)  # [-]
@@ -189,13 +205,22 @@ class AscentGuidance(AbstractGuidance):
         for name in ("target_radius", "target_speed", "thrust", "isp", "ignition_mass", "burnout_mass", "tolerance",
                      "throttle"):
             check_positive(f"AscentGuidance.{name}", getattr(self, name))
+        for name in ("target_flight_path_angle", "steer_plane", "target_inclination", "target_raan"):
+            if jnp.shape(getattr(self, name)) != ():
+                raise InputError(f"AscentGuidance.{name}: expected a scalar, got shape {jnp.shape(getattr(self, name))}")
+        if is_concrete(self.steer_plane) and not 0.0 <= float(self.steer_plane) <= 1.0:
+            raise InputError(f"AscentGuidance.steer_plane: expected 0 (current plane) to 1 (target plane), "
+                             f"got {float(self.steer_plane)}")
         if not isinstance(self.passes, int) or self.passes < 1:
             raise InputError(f"AscentGuidance.passes: expected an integer >= 1, got {self.passes!r}")
 
     def __call__(self, nav):
+        current = safe_unit(jnp.cross(nav.r_eci, nav.v_eci))
+        target = orbit_normal(self.target_inclination, self.target_raan)
+        normal = safe_unit((1.0 - self.steer_plane) * current + self.steer_plane * target)
         out = upfg(nav.r_eci, nav.v_eci, nav.mu, nav.mass, self.stage, self.throttle * self.thrust, self.isp,
                    self.ignition_mass, self.burnout_mass, self.target_radius, self.target_speed,
-                   self.target_flight_path_angle, self.passes)
+                   self.target_flight_path_angle, self.passes, normal)
         hist = out["t_go_history"]
         converged = jnp.abs(hist[-1] - hist[-2]) < self.tolerance * jnp.abs(hist[-1])
         return _steering_command(nav, out["direction"], self.throttle, out["v_go"], out["t_go"], converged)
