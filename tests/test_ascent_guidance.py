@@ -179,7 +179,8 @@ def test_iteration_converges_in_three_passes_from_cold_start(state):
 
 
 def test_bad_stage_tables_refused_before_compile():
-    """Stage tables of different lengths in the deck: an InputError naming the deck field and the model field."""
+    """Stage tables of different lengths in the deck: an InputError naming the deck field that disagrees with the
+    other stage arrays (with its event), before any compile."""
     import dataclasses
     from importlib import resources
 
@@ -193,7 +194,7 @@ def test_bad_stage_tables_refused_before_compile():
     guidance = e3.inputs["guidance"]
     bad = dataclasses.replace(guidance, params={**guidance.params, "isp": [302.0]})
     events[2] = dataclasses.replace(e3, inputs={**e3.inputs, "guidance": bad})
-    with pytest.raises(InputError, match=r"events\[2\] \(E3\)\.guidance.*AscentGuidance\.isp"):
+    with pytest.raises(InputError, match=r"^events\[2\] \(E3\)\.guidance\.isp: must have one entry per stage"):
         build_mission(dataclasses.replace(spec, events=tuple(events)))
 
 

@@ -63,6 +63,7 @@ ACCEPTED = {
     ("events[*].criteria[*].scale", "removed"): "optional: 1",
     ("events[*].criteria[*].since", "removed"): "optional: the quantity itself, not its change since an event",
     ("events[*].inputs.*.*_deg", "negative"): "an angle has either sign",
+    ("events[*].inputs.guidance.target_flight_path_angle", "negative"): "a flight-path angle has either sign",
     ("events[*].inputs.*.q_eci_ref", "removed"): "the attitude reference defaults to the launch frame",
 }
 """Mutations that leave a valid deck, by (generic path, mutation), with the reason. More accepted classes

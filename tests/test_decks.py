@@ -123,7 +123,7 @@ def test_unknown_key_and_event_class(deck):
      "isp_vac"),
     (lambda d: d["events"][0]["inputs"]["aerodynamics"].update(cd="cd_lanch"), "events[0] (E1).aerodynamics.cd",
      "cd_launch"),
-    (lambda d: d["events"][5]["criteria"][0].update(since="E55"), "events[5] (E6).criteria[0].since", "E5"),
+    (lambda d: d["events"][6]["criteria"][0].update(since="E55"), "events[6] (E6).criteria[0].since", "E5"),
     (lambda d: d["events"][2]["criteria"][0].update(direction="falling_"), "events[2] (E3).criteria[0].direction",
      "falling"),
     (lambda d: d["solver"].update(solver="tsit"), "solver.solver", "tsit5"),
@@ -140,7 +140,7 @@ def test_did_you_mean(deck, edit, field, suggestion):
     (lambda d: d["solver"].update(rtol=0.0), "solver.rtol: expected a number > 0, got 0.0"),
     (lambda d: d["output"].update(dt=-1.0), "output.dt: expected a number >= 0, got -1.0"),
     (lambda d: d["initial"].update(latitude_deg=91.0), "initial.latitude_deg: expected a latitude within [-90, 90]"),
-    (lambda d: d["events"][4]["criteria"][1].update(target=float("nan")), "events[4] (E5).criteria[1].target: "
+    (lambda d: d["events"][5]["criteria"][1].update(target=float("nan")), "events[5] (E5).criteria[1].target: "
      "expected a finite number, got nan"),
     (lambda d: d["events"][1].update(inputs="none"), "events[1] (E2).inputs: expected a table, got 'none'"),
     (lambda d: d["events"][0]["inputs"]["mass"].update(dry_masses=[72000.0, "7000", 3000.0, 2000.0]),

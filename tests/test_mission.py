@@ -58,12 +58,13 @@ def _criterion_target(program, event, quantity):
     return float(program.criterion_target[c])
 
 
-# Apsis errors of the bundled deck (tsit5, rtol 1e-9), measured: parking orbit at E5 apoapsis +113 m,
-# periapsis -1697 m from the E4 guidance target radius (E5 fired on |v_go|, not on its 184 km periapsis
-# backstop); final orbit at E10 apoapsis +98.6 km, periapsis -98.6 km from E9's semi-major-axis target (the
-# final burn is open-loop, along the velocity at E8). Tolerances: about 3x those.
-PARKING_APOAPSIS_TOL = 350.0  # [m]
-PARKING_PERIAPSIS_TOL = 5.0e3  # [m]
+# Apsis errors of the bundled deck (tsit5, rtol 1e-9), measured: parking orbit at E5 apoapsis +122 m,
+# periapsis -102 m from the E4 guidance target radius (E5 cuts off on v_go along the frozen thrust axis);
+# final orbit at E10 apoapsis +98.8 km, periapsis -98.8 km from E9's semi-major-axis target (the final burn is
+# open-loop, along the velocity at E8). Tolerances: about 3x those. (With the earlier deck, whose stage 3
+# cut off at |v_go| = 3 m/s aimed 2.5 m/s beyond the circle: +113 m and -1697 m.)
+PARKING_APOAPSIS_TOL = 370.0  # [m]
+PARKING_PERIAPSIS_TOL = 310.0  # [m]
 FINAL_APSIS_TOL = 300.0e3  # [m]
 
 
@@ -153,9 +154,9 @@ def test_apogee_time_is_exact():
 
 
 def _dispersed(program, thrust_factor, isp_factor):
-    """Program with the vacuum thrust of the guided and upper stages (set at E4 and later) and the Isp of
-    every stage scaled. (The boost stages fly open-loop zero-lift steering, which cannot absorb a ±2 %
-    booster thrust error: see the issue note.)"""
+    """Program with the vacuum thrust of the stages set at E4 and later and the Isp of every stage scaled: a
+    cheap two-factor dispersion whose samples take both S1 paths. (The population dispersions of every stage,
+    booster included, are flown in tests/test_guided_ascent.py and benchmarks/bench_population.py.)"""
     return disperse_rocket(program, thrust_factor, isp_factor, thrust_from_event="E4")
 
 
@@ -238,11 +239,17 @@ def _fixed_step_program(step):
 FIXED_STEP = 1.0  # [s]: the longest phase (the 1500 s parking coast) takes 1500 steps
 
 
+FIXED_STEP_RTOL = 2.6e-11  # batched vs unbatched with constant steps, relative (measured 8.7e-12)
+
+
 def test_fixed_step_batch_equals_one_by_one():
     """With constant steps every member takes the same steps whatever the rounding, so batched and
-    unbatched runs agree to 1e-12 relative (event times and final states), unlike the adaptive case; what
-    remains is last-bit rounding carried through the flight (measured: 6.3e-13 at most). Event times are
-    still root-found (bisection to 1e-10 s + 1e-14 t). 16 dispersed samples, both S1 paths."""
+    unbatched runs agree to the last-bit rounding carried through the flight (event times and final states),
+    unlike the adaptive case. Measured 8.7e-12 relative at most (r; event times 6.0e-12), bound 3x that: the
+    PEG/UPFG stage-2 guidance (three cold-started passes per evaluation) carries the batched kernels' last-bit
+    differences about 10x further than the open-loop zero-lift stage 2 did (6.3e-13 with that deck), so the
+    issue's 1e-12 holds for the paper's selection but not for the guided deck. Event times are still
+    root-found (bisection to 1e-10 s + 1e-14 t). 16 dispersed samples, both S1 paths."""
     program = _fixed_step_program(FIXED_STEP)
     kt, ki = _factors(16)
     batch = jax.device_get(jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))(kt, ki))
@@ -261,5 +268,5 @@ def test_fixed_step_batch_equals_one_by_one():
         gaps = _relative_gaps(one, batch, i)
         worst = max(worst, *gaps.values())
         for name, gap in gaps.items():
-            assert gap < 1e-12, (i, name, gap)
+            assert gap < FIXED_STEP_RTOL, (i, name, gap)
     print(f"fixed steps: worst batched/unbatched gap = {worst:.3g}")

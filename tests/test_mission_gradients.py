@@ -136,9 +136,10 @@ def test_forward_equals_reverse(problem, reverse):
 FD_RELATIVE_STEP = (3e-4, 3e-4, 3e-5)
 """Finite-difference steps relative to each parameter (stage-1 thrust, stage-3 Isp, pitch): the largest
 that stay in the linear range (stage-1 thrust and the pitch-over move the stage-3 ignition a lot)."""
-FD_RTOL_ECCENTRICITY = (7.5e-4, 7e-3, 1.6e-4)
+FD_RTOL_ECCENTRICITY = (5e-4, 3e-4, 6e-4)
 """Richardson-extrapolated central differences vs forward mode, d(eccentricity)/d(each parameter),
-relative. Measured: 2.5e-4, 2.2e-3, 5.3e-5. Not 1e-6: the adaptive solution is a function of the step
+relative. Measured with the guided deck (PEG on stage 2, the terminal-safe stage-3 law): 1.66e-4, 9.8e-5,
+1.99e-4 (with the earlier deck: 2.5e-4, 2.2e-3, 5.3e-5). Not 1e-6: the adaptive solution is a function of the step
 sizes, which move smoothly with the parameters (the controller's factor is a smooth function of the error
 estimate); the finite differences see that, the AD derivatives do not (diffrax stop_gradients the factor).
 The effect is of the size of the solution's error, N rtol ~ 5e-7 relative in the velocity, i.e. ~5e-7 in

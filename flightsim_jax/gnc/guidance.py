@@ -398,6 +398,7 @@ class TerminalVelocityRequired(AbstractGuidance):
 
     def __check_init__(self):
         check_unit_quaternion("TerminalVelocityRequired.q_eci_ref", self.q_eci_ref)
+        check_scalars(self, "target_radius", "thrust", "isp", "throttle")
         check_positive("TerminalVelocityRequired.target_radius", self.target_radius)
         check_positive("TerminalVelocityRequired.thrust", self.thrust)
         check_positive("TerminalVelocityRequired.isp", self.isp)

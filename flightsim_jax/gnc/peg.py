@@ -44,7 +44,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._checks import InputError, check_positive, is_concrete
+from .._checks import check_index, check_positive, check_scalars, fail, is_concrete
 from .._math.quaternion import safe_norm, safe_unit
 from ..vehicle.propulsion import G0
 from ._base import AbstractGuidance
@@ -195,24 +195,25 @@ class AscentGuidance(AbstractGuidance):
     passes: int = eqx.field(static=True, default=3)  # UPFG cycles per evaluation
 
     def __check_init__(self):
-        shape = jnp.shape(self.thrust)
-        if len(shape) != 1 or shape[0] < 1:
-            raise InputError(f"AscentGuidance.thrust: expected a 1-D array over the stages, got shape {shape}")
-        for name in ("isp", "ignition_mass", "burnout_mass"):
-            if jnp.shape(getattr(self, name)) != shape:
-                raise InputError(f"AscentGuidance.{name}: expected shape {shape} (one per stage), "
-                                 f"got {jnp.shape(getattr(self, name))}")
-        for name in ("target_radius", "target_speed", "thrust", "isp", "ignition_mass", "burnout_mass", "tolerance",
-                     "throttle"):
+        per_stage = ("thrust", "isp", "ignition_mass", "burnout_mass")
+        shapes = [jnp.shape(getattr(self, name)) for name in per_stage]
+        n = max(set(shapes), key=shapes.count)  # the length most per-stage arrays agree on
+        for name, shape in zip(per_stage, shapes):
+            if len(shape) != 1 or shape[0] < 1:
+                fail(f"AscentGuidance.{name}", f"must be a 1-D array over the remaining stages (got shape {shape})")
+            if shape != n:
+                fail(f"AscentGuidance.{name}", f"must have one entry per stage, like the other stage arrays "
+                                               f"(shape {n}; got {shape})")
+        check_scalars(self, "target_radius", "target_speed", "target_flight_path_angle", "steer_plane",
+                      "target_inclination", "target_raan", "stage", "tolerance", "throttle")
+        for name in ("target_radius", "target_speed") + per_stage + ("tolerance", "throttle"):
             check_positive(f"AscentGuidance.{name}", getattr(self, name))
-        for name in ("target_flight_path_angle", "steer_plane", "target_inclination", "target_raan"):
-            if jnp.shape(getattr(self, name)) != ():
-                raise InputError(f"AscentGuidance.{name}: expected a scalar, got shape {jnp.shape(getattr(self, name))}")
+        check_index("AscentGuidance.stage", self.stage, n[0])
         if is_concrete(self.steer_plane) and not 0.0 <= float(self.steer_plane) <= 1.0:
-            raise InputError(f"AscentGuidance.steer_plane: expected 0 (current plane) to 1 (target plane), "
-                             f"got {float(self.steer_plane)}")
+            fail("AscentGuidance.steer_plane", f"must be 0 (current plane) to 1 (target plane) (got "
+                                               f"{float(self.steer_plane)})")
         if not isinstance(self.passes, int) or self.passes < 1:
-            raise InputError(f"AscentGuidance.passes: expected an integer >= 1, got {self.passes!r}")
+            fail("AscentGuidance.passes", f"must be an integer >= 1 (got {self.passes!r})")
 
     def __call__(self, nav):
         current = safe_unit(jnp.cross(nav.r_eci, nav.v_eci))

@@ -268,9 +268,10 @@ def _normalise_params(path, cls, params, tables, launch_frame, in_force=""):
     return out, captured
 
 
-def _instantiate(path, cls, params, given={}):  # noqa: B006 - read only
+def _instantiate(path, cls, params, given={}, in_force=""):  # noqa: B006 - read only
     """``cls(**params)``, complete; a complaint of the model's own checks about one of its fields is restated
-    under the deck path of the key that set it, where ``given`` (this input's deck keys) holds it."""
+    under the deck path of the key that set it, where ``given`` (this input's deck keys) holds it; ``in_force``
+    says which model that is when the input did not select one."""
     missing = [n for n, f in _fields(cls).items() if n not in params and not _has_default(f)]
     if missing:
         raise deck_error(f"{path}.{missing[0]}", f"missing (model {cls.__name__} needs {missing})")
@@ -285,7 +286,7 @@ def _instantiate(path, cls, params, given={}):  # noqa: B006 - read only
                 value = given[keys[name]]
                 named_table = isinstance(value, str) and _is_table_field(_fields(cls)[name])
                 where = f" (in tables.{value}{'.' + part if part else ''})" if named_table else ""
-                raise deck_error(f"{path}.{keys[name]}", e.problem + where) from None
+                raise deck_error(f"{path}.{keys[name]}", e.problem + where + in_force) from None
         raise deck_error(path, str(e)) from None
 
 
@@ -398,12 +399,13 @@ def _model_selection(events, tables, launch_frame) -> _Selection:
                     sel.candidates[slot] = [name]
                 elif name not in sel.candidates[slot]:
                     sel.candidates[slot].append(name)
-            in_force = f" (the model in force: {origin[slot]}; none given at {path}.model)" if inp.model is None else ""
+            in_force = (f" (the model in force, {name!r}: {origin[slot]}; {path}.model is not given)"
+                        if inp.model is None else "")
             params, captured = _normalise_params(path, cls, inp.params, tables, launch_frame, in_force)
             cumulative.setdefault((slot, name), {}).update(params)
             given[(slot, name)] = (params, captured)
             if inp.model is not None or inp.params:  # complete and valid when selected; valid where changed
-                _instantiate(path, cls, cumulative[(slot, name)], inp.params)
+                _instantiate(path, cls, cumulative[(slot, name)], inp.params, in_force)
             if inp.model is not None:
                 sel.first_complete.setdefault((slot, name), dict(cumulative[(slot, name)]))
         sel.selects.append(selects)
