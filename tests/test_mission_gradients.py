@@ -108,7 +108,8 @@ def test_every_event_fires_and_every_entry_is_nonzero(problem):
 
 
 FWD_REV_RTOL = 3e-6
-"""Forward vs reverse mode, relative per entry. Measured: 9.1e-7 at most (rtol 1e-9). Not 1e-9: the two
+"""Forward vs reverse mode, relative per entry. Measured: 1.27e-6 at most with the guided deck (9.1e-7 with the
+earlier deck; rtol 1e-9). Not 1e-9: the two
 modes are two compiled programs whose primal solves differ in the last bits (XLA fuses the ``lax`` while loop
 of ``ForwardMode`` and the checkpointed loop of the default adjoint differently), which flips some adaptive
 accept/reject decisions: the phases take different step sequences (``log.steps`` differ; final states
@@ -125,11 +126,14 @@ somewhere: open (see the issue note)."""
 
 def test_forward_equals_reverse(problem, reverse):
     assert reverse["status"] == 0
-    # the two programs' primal solutions (measured: 5e-14 relative in a, 1.5e-12 in e)
-    assert abs(reverse["value"][0] / problem["value"][0] - 1) < 2e-13
-    assert abs(reverse["value"][1] - problem["value"][1]) < 5e-12
+    gap_a = abs(reverse["value"][0] / problem["value"][0] - 1)
+    gap_e = abs(reverse["value"][1] - problem["value"][1])
     gap = np.abs(problem["jac_fwd"] - reverse["jac"]) / np.abs(reverse["jac"])
-    print(f"forward vs reverse, relative per entry (rows {OUTPUTS}, columns {PARAMETERS}):\n{gap}")
+    print(f"primal a, e: {gap_a:.3g}, {gap_e:.3g}; forward vs reverse, relative per entry (rows {OUTPUTS}, "
+          f"columns {PARAMETERS}):\n{gap}")
+    # the two programs' primal solutions (measured with the guided deck: 3.0e-13 relative in a, 3.4e-14 in e)
+    assert gap_a < 9e-13
+    assert gap_e < 1e-13
     assert np.all(gap < FWD_REV_RTOL), gap
 
 
