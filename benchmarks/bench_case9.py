@@ -160,6 +160,7 @@ def geodetic_altitude(x, y, z):
     """WGS-84 height above the ellipsoid [m] of an ECEF position [m] (Bowring, 4 iterations as the library)."""
     p = math.hypot(x, y)
     beta = math.atan2(z, (1.0 - _F) * p)
+    lat = beta  # (defined before the loop, for numba's type inference)
     for _ in range(4):
         lat = math.atan2(z + _EP2 * _B * math.sin(beta) ** 3, p - _E2 * _A * math.cos(beta) ** 3)
         beta = math.atan2((1.0 - _F) * math.sin(lat), math.cos(lat))
@@ -309,17 +310,7 @@ def _us1976_density_nb(z):
     return _P_BASE_A[i] * ratio * _M0 / (_R_STAR * t_m)
 
 
-@numba.njit(cache=False)
-def _geodetic_altitude_nb(x, y, z):
-    p = math.hypot(x, y)
-    beta = math.atan2(z, (1.0 - _F) * p)
-    lat = beta
-    for _ in range(4):
-        lat = math.atan2(z + _EP2 * _B * math.sin(beta) ** 3, p - _E2 * _A * math.cos(beta) ** 3)
-        beta = math.atan2((1.0 - _F) * math.sin(lat), math.cos(lat))
-    s, c = math.sin(lat), math.cos(lat)
-    n = _A / math.sqrt(1.0 - _E2 * s * s)
-    return p * c + (z + _E2 * n * s) * s - n
+_geodetic_altitude_nb = numba.njit(cache=False)(geodetic_altitude)  # the same Bowring iteration, compiled
 
 
 @numba.njit(cache=False)
