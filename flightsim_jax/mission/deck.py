@@ -12,6 +12,7 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame
       [[events.criteria]]        quantity, target, direction, scale, since
       [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees)
+    [[dispersions]]  path (paths), distribution, mode, ... (Monte Carlo studies: flightsim_jax.studies.dispersions)
 """
 
 import tomllib
@@ -20,7 +21,7 @@ from pathlib import Path
 from .._checks import InputError, deck_error, did_you_mean
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
-_TOP = {"mission", "initial", "solver", "output", "tables", "events"}
+_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -83,9 +84,12 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         if isinstance(optional.get("delta_v"), list):
             optional["delta_v"] = tuple(optional["delta_v"])
         events.append(EventSpec(name=name, criteria=tuple(criteria), inputs=inputs, **optional))
+    from ..studies.dispersions import dispersions_from_deck  # the studies' section (checked there; run ignores it)
+
     return MissionSpec(
         name=mission.get("name", source), description=mission.get("description", ""), initial=dict(initial),
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
+        dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
     )
 
 

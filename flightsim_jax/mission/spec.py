@@ -47,6 +47,7 @@ class EventSpec:
     name: str
     event_class: str = "ordered_primary"
     description: str = ""
+    dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission
     criteria: tuple = ()
     inputs: dict = field(default_factory=dict)
     jettison: bool = False
@@ -84,7 +85,8 @@ class SolverSpec:
 
 @dataclass(frozen=True)
 class MissionSpec:
-    """A whole mission: initial conditions, the event sequence, shared tables, outputs, solver."""
+    """A whole mission: initial conditions, the event sequence, shared tables, outputs, solver (and the inputs of
+    studies: ``dispersions``)."""
 
     name: str
     initial: dict
@@ -93,3 +95,4 @@ class MissionSpec:
     output: OutputSpec = field(default_factory=OutputSpec)
     solver: SolverSpec = field(default_factory=SolverSpec)
     description: str = ""
+    dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission

@@ -1,0 +1,463 @@
+"""Dispersions of a Monte Carlo study: distributions over deck inputs named by their deck paths (DESIGN 7).
+
+A dispersion names one deck input (``path``; several for :class:`MultivariateNormal`) and a distribution of a
+perturbation ``x``; its ``mode`` says how ``x`` acts on the deck's nominal value ``v0`` (deck units, e.g. degrees
+for ``*_deg`` keys):
+
+* ``"offset"`` (absolute): ``v = v0 + x`` [deck units];
+* ``"scale"`` (relative): ``v = v0 (1 + x)`` [-] — except :class:`LogNormal`, whose draw is the factor itself:
+  ``v = v0 f`` with ``f = exp(mu + sigma z)``, and ``v = v0 + f`` in offset mode;
+* ``"value"``: ``v = x`` (e.g. a :class:`Choice` among alternative values).
+
+An array-valued input gets independent draws per element, or one draw for all elements with ``shared = True``
+(e.g. a drag-coefficient table scaled as a whole). :class:`GaussMarkovProfile` perturbs a table's values with
+an exponentially correlated (first-order Gauss-Markov) random profile over its breakpoints, e.g. a density factor
+over altitude: ``cov(x_i, x_j) = sigma^2 exp(-|h_i - h_j| / L)`` (Justus & Leslie, NASA/TM-2008-215224, the
+correlated-perturbation model of Earth-GRAM).
+
+Sampling (:func:`draw`): sample ``i`` of a study with root ``seed`` draws from ``fold_in(PRNGKey(seed), i)``, and
+each dispersion from ``fold_in(that, h)`` with ``h`` a stable hash (SHA-256) of its path(s) — not its position in
+the list — so a sample is reproducible alone, in any chunk, on any device count, and adding or removing a
+dispersion changes no other's draws. Truncated normals are drawn by inverse-CDF sampling
+(``jax.random.truncated_normal``): exact, never clipped, no rejection loop to run out.
+
+In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
+
+    [[dispersions]]
+    path = "events.E1.propulsion.thrust_vac"
+    distribution = "normal"          # normal | uniform | truncated_normal | lognormal | choice
+    mode = "scale"                   #   | multivariate_normal | gauss_markov
+    three_sigma = 0.02               # or sigma; mean (default 0)
+"""
+
+import dataclasses
+import hashlib
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._checks import InputError, deck_error, did_you_mean
+
+try:  # the lead's resolver (DESIGN 7, "Addressing"); the stop-gap until it is merged
+    from .paths import Resolution, deck_value, resolve
+except ImportError:  # pragma: no cover - removed once studies/paths.py lands
+    from ._paths_stopgap import Resolution, deck_value, resolve
+
+MODES = ("offset", "scale", "value")
+
+
+def _fail(name, problem):
+    raise InputError(f"{name}: {problem}", field=name, problem=problem)
+
+
+def _finite(name, x):
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)) or not np.isfinite(x):
+        _fail(name, f"expected a finite number, got {x!r}")
+    return float(x)
+
+
+def _positive(name, x):
+    if _finite(name, x) <= 0.0:
+        _fail(name, f"expected a number > 0, got {x!r}")
+    return float(x)
+
+
+def _path(name, p):
+    if not isinstance(p, str) or not p:
+        _fail(name, f"expected a deck path string, got {p!r}")
+    return p
+
+
+def path_hash(paths: Sequence[str]) -> int:
+    """Stable 32-bit key of a dispersion: the first 4 bytes of SHA-256 of its paths joined by newlines."""
+    return int.from_bytes(hashlib.sha256("\n".join(paths).encode()).digest()[:4], "little")
+
+
+@dataclasses.dataclass(frozen=True)
+class Dispersion:
+    """Base: one deck path, a mode and (for array inputs) whether one draw serves all elements."""
+
+    path: str
+    mode: str = "scale"
+    shared: bool = False
+
+    def __post_init__(self):
+        _path("path", self.path)
+        if self.mode not in MODES:
+            _fail("mode", f"unknown mode {self.mode!r} (expected one of {list(MODES)}){did_you_mean(self.mode, MODES)}")
+        if not isinstance(self.shared, (bool, np.bool_)):
+            _fail("shared", f"expected true or false, got {self.shared!r}")
+
+    @property
+    def paths(self) -> tuple:
+        return (self.path,)
+
+    def sample(self, key, shape) -> jax.Array:
+        """Draws of the perturbation ``x`` [mode units] of this shape."""
+        raise NotImplementedError
+
+    def _draws(self, key, nominal):
+        shape = () if self.shared else nominal.shape
+        return jnp.broadcast_to(self.sample(key, shape), nominal.shape)
+
+    def values(self, key, nominals, extra=None) -> tuple:
+        """The dispersed values of this dispersion's paths (deck units), one per path."""
+        (v0,) = nominals
+        return (_combine(self.mode, v0, self._draws(key, v0), multiplicative=False),)
+
+
+def _combine(mode, v0, x, multiplicative):
+    if mode == "value":
+        return jnp.broadcast_to(x, jnp.shape(v0)).astype(float)
+    if mode == "offset":
+        return v0 + x
+    return v0 * x if multiplicative else v0 * (1.0 + x)
+
+
+@dataclasses.dataclass(frozen=True)
+class Normal(Dispersion):
+    """``x ~ N(mean, sigma^2)``."""
+
+    sigma: float = 0.0
+    mean: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive("sigma", self.sigma)
+        _finite("mean", self.mean)
+
+    def sample(self, key, shape):
+        return self.mean + self.sigma * jax.random.normal(key, shape, dtype=float)
+
+
+@dataclasses.dataclass(frozen=True)
+class Uniform(Dispersion):
+    """``x ~ U(low, high)``."""
+
+    low: float = -1.0
+    high: float = 1.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        if _finite("low", self.low) >= _finite("high", self.high):
+            _fail("high", f"expected high > low, got low = {self.low!r}, high = {self.high!r}")
+
+    def sample(self, key, shape):
+        return jax.random.uniform(key, shape, dtype=float, minval=self.low, maxval=self.high)
+
+
+@dataclasses.dataclass(frozen=True)
+class TruncatedNormal(Dispersion):
+    """``x = mean + sigma z``, ``z ~ N(0, 1)`` conditioned on ``lower_sigma < z < upper_sigma`` (bounds in sigmas).
+
+    Drawn by the inverse CDF (exact; the rejected tail mass is never piled on the bounds)."""
+
+    sigma: float = 0.0
+    mean: float = 0.0
+    lower_sigma: float = -3.0
+    upper_sigma: float = 3.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive("sigma", self.sigma)
+        _finite("mean", self.mean)
+        if _finite("lower_sigma", self.lower_sigma) >= _finite("upper_sigma", self.upper_sigma):
+            _fail("upper_sigma", f"expected upper_sigma > lower_sigma, got lower_sigma = {self.lower_sigma!r}, "
+                  f"upper_sigma = {self.upper_sigma!r}")
+
+    def sample(self, key, shape):
+        z = jax.random.truncated_normal(key, self.lower_sigma, self.upper_sigma, shape, dtype=float)
+        return self.mean + self.sigma * z
+
+
+@dataclasses.dataclass(frozen=True)
+class LogNormal(Dispersion):
+    """A log-normal factor ``f = exp(mu + sigma z)``, ``z ~ N(0, 1)`` (median ``exp(mu)``): ``v = v0 f`` in scale mode
+    (``v = v0 + f`` in offset mode, ``v = f`` in value mode)."""
+
+    sigma: float = 0.0
+    mu: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive("sigma", self.sigma)
+        _finite("mu", self.mu)
+
+    def sample(self, key, shape):
+        return jnp.exp(self.mu + self.sigma * jax.random.normal(key, shape, dtype=float))
+
+    def values(self, key, nominals, extra=None):
+        (v0,) = nominals
+        return (_combine(self.mode, v0, self._draws(key, v0), multiplicative=True),)
+
+
+@dataclasses.dataclass(frozen=True)
+class Choice(Dispersion):
+    """``x`` one of ``choices`` with probabilities ``weights`` (normalised; equal when not given)."""
+
+    choices: tuple = ()
+    weights: tuple | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not isinstance(self.choices, (tuple, list)) or not self.choices:
+            _fail("choices", f"expected a non-empty array of numbers, got {self.choices!r}")
+        object.__setattr__(self, "choices", tuple(_finite(f"choices[{i}]", c) for i, c in enumerate(self.choices)))
+        if self.weights is not None:
+            if not isinstance(self.weights, (tuple, list)) or len(self.weights) != len(self.choices):
+                _fail("weights", f"expected {len(self.choices)} weights (one per choice), got {self.weights!r}")
+            w = tuple(_finite(f"weights[{i}]", x) for i, x in enumerate(self.weights))
+            if min(w) < 0 or sum(w) <= 0:
+                _fail("weights", f"expected non-negative weights with a positive sum, got {list(w)}")
+            object.__setattr__(self, "weights", w)
+
+    def probabilities(self) -> np.ndarray:
+        w = np.ones(len(self.choices)) if self.weights is None else np.asarray(self.weights)
+        return w / w.sum()
+
+    def sample(self, key, shape):
+        return jax.random.choice(key, jnp.asarray(self.choices), shape, p=jnp.asarray(self.probabilities()))
+
+
+def _matrix(name, value, n):
+    try:
+        m = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        _fail(name, f"expected a {n} x {n} array of numbers, got {value!r}")
+    if m.shape != (n, n) or not np.all(np.isfinite(m)):
+        _fail(name, f"expected a finite {n} x {n} matrix (one row per element of the paths), got shape {m.shape}")
+    return m
+
+
+@dataclasses.dataclass(frozen=True)
+class MultivariateNormal:
+    """``x ~ N(means, S R S)`` over the elements of several paths (in order), ``S = diag(sigmas)``, ``R`` the
+    correlation matrix (symmetric, unit diagonal, positive definite); drawn as ``means + S L z``, ``R = L L^T``."""
+
+    paths: tuple
+    sigmas: tuple
+    correlation: tuple
+    means: tuple | None = None
+    mode: str = "scale"
+
+    def __post_init__(self):
+        if not isinstance(self.paths, (tuple, list)) or len(self.paths) < 1:
+            _fail("paths", f"expected an array of deck paths, got {self.paths!r}")
+        object.__setattr__(self, "paths", tuple(_path(f"paths[{i}]", p) for i, p in enumerate(self.paths)))
+        if self.mode not in MODES:
+            _fail("mode", f"unknown mode {self.mode!r} (expected one of {list(MODES)}){did_you_mean(self.mode, MODES)}")
+        if not isinstance(self.sigmas, (tuple, list)) or not self.sigmas:
+            _fail("sigmas", f"expected an array of numbers > 0, got {self.sigmas!r}")
+        object.__setattr__(self, "sigmas", tuple(_positive(f"sigmas[{i}]", s) for i, s in enumerate(self.sigmas)))
+        n = len(self.sigmas)
+        means = (0.0,) * n if self.means is None else self.means
+        if not isinstance(means, (tuple, list)) or len(means) != n:
+            _fail("means", f"expected {n} numbers (one per sigma), got {self.means!r}")
+        object.__setattr__(self, "means", tuple(_finite(f"means[{i}]", m) for i, m in enumerate(means)))
+        r = _matrix("correlation", self.correlation, n)
+        if not np.array_equal(r, r.T):
+            _fail("correlation", "not symmetric")
+        if not np.all(np.diag(r) == 1.0):
+            _fail("correlation", f"the diagonal must be 1 (got {np.diag(r).tolist()})")
+        if np.any(np.abs(r) > 1.0):
+            _fail("correlation", "correlations must lie in [-1, 1]")
+        try:
+            np.linalg.cholesky(r)
+        except np.linalg.LinAlgError:
+            _fail("correlation", f"not positive definite (eigenvalues {np.round(np.linalg.eigvalsh(r), 6).tolist()})")
+        object.__setattr__(self, "correlation", tuple(tuple(float(x) for x in row) for row in r))
+
+    def factor(self) -> np.ndarray:
+        """``S L`` (lower triangular): ``x = means + (S L) z``."""
+        return np.asarray(self.sigmas)[:, None] * np.linalg.cholesky(np.asarray(self.correlation))
+
+    def values(self, key, nominals, extra):
+        z = jax.random.normal(key, (len(self.sigmas),), dtype=float)
+        x = jnp.asarray(self.means) + jnp.asarray(extra) @ z
+        out, start = [], 0
+        for v0 in nominals:
+            size = int(np.prod(jnp.shape(v0)))
+            out.append(_combine(self.mode, v0, x[start:start + size].reshape(jnp.shape(v0)), multiplicative=False))
+            start += size
+        return tuple(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class GaussMarkovProfile(Dispersion):
+    """A correlated random profile over a table's breakpoints (``path = "tables.NAME.values"``): ``x_i`` jointly
+    normal with ``cov(x_i, x_j) = sigma^2 exp(-|h_i - h_j| / correlation_length)`` (``h`` the breakpoints, e.g.
+    altitude [m]; ``correlation_length`` in the breakpoints' units), drawn as ``L z`` with ``L`` its Cholesky
+    factor."""
+
+    sigma: float = 0.0
+    correlation_length: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _positive("sigma", self.sigma)
+        _positive("correlation_length", self.correlation_length)
+        if self.shared:
+            _fail("shared", "a profile draws one value per breakpoint; shared does not apply")
+
+    def factor(self, breakpoints) -> np.ndarray:
+        h = np.asarray(breakpoints, dtype=float)
+        cov = self.sigma ** 2 * np.exp(-np.abs(h[:, None] - h[None, :]) / self.correlation_length)
+        return np.linalg.cholesky(cov)
+
+    def values(self, key, nominals, extra):
+        (v0,) = nominals
+        x = jnp.asarray(extra) @ jax.random.normal(key, (jnp.shape(extra)[0],), dtype=float)
+        return (_combine(self.mode, v0, x.reshape(jnp.shape(v0)), multiplicative=False),)
+
+
+DISTRIBUTIONS = {"normal": Normal, "uniform": Uniform, "truncated_normal": TruncatedNormal, "lognormal": LogNormal,
+                 "choice": Choice, "multivariate_normal": MultivariateNormal, "gauss_markov": GaussMarkovProfile}
+"""Deck name (``distribution = ...``) -> dispersion class."""
+
+_TUPLES = ("choices", "weights", "paths", "sigmas", "means", "correlation")
+
+
+def dispersions_from_deck(entries) -> tuple:
+    """``[[dispersions]]`` tables -> dispersion objects; errors name ``dispersions[i].KEY``.
+
+    Keys: ``distribution``, ``path`` (``paths`` for multivariate_normal), ``mode``, ``shared``, and the
+    distribution's fields (see each class); ``three_sigma`` (``three_sigmas``) may stand for ``sigma / 3``
+    (``sigmas / 3``).
+    """
+    if not isinstance(entries, (list, tuple)):
+        raise deck_error("dispersions", f"expected an array of tables ([[dispersions]]), got {entries!r}")
+    out = []
+    for i, entry in enumerate(entries):
+        where = f"dispersions[{i}]"
+        if not isinstance(entry, dict):
+            raise deck_error(where, f"expected a table, got {entry!r}")
+        entry = dict(entry)
+        name = entry.pop("distribution", None)
+        if name is None:
+            raise deck_error(f"{where}.distribution", f"missing (one of {sorted(DISTRIBUTIONS)})")
+        if name not in DISTRIBUTIONS:
+            raise deck_error(f"{where}.distribution", f"unknown distribution {name!r} (expected one of "
+                             f"{sorted(DISTRIBUTIONS)}){did_you_mean(name, DISTRIBUTIONS)}")
+        cls = DISTRIBUTIONS[name]
+        for short, full in (("three_sigma", "sigma"), ("three_sigmas", "sigmas")):
+            if short in entry:
+                if full in entry:
+                    raise deck_error(f"{where}.{short}", f"give {short} or {full}, not both")
+                value = entry.pop(short)
+                try:
+                    entry[full] = ([float(v) / 3.0 for v in value] if isinstance(value, list) else float(value) / 3.0)
+                except (TypeError, ValueError):
+                    raise deck_error(f"{where}.{short}", f"expected numbers, got {value!r}") from None
+        allowed = {f.name for f in dataclasses.fields(cls)}
+        for key in entry:
+            if key not in allowed:
+                raise deck_error(f"{where}.{key}", f"unknown key of a {name} dispersion (allowed: "
+                                 f"{sorted(allowed | {'distribution'})}){did_you_mean(key, allowed)}")
+        required = "paths" if cls is MultivariateNormal else "path"
+        if required not in entry:
+            raise deck_error(f"{where}.{required}", "missing")
+        kwargs = {k: (tuple(tuple(r) if isinstance(r, list) else r for r in v) if isinstance(v, list) and k in _TUPLES
+                      else v) for k, v in entry.items()}
+        try:
+            out.append(cls(**kwargs))
+        except InputError as e:
+            raise deck_error(f"{where}.{e.field}", e.problem) from None
+        except TypeError as e:  # a missing required field of the class
+            raise deck_error(where, str(e)) from None
+    return tuple(out)
+
+
+# --- a set of dispersions bound to a deck: resolved paths, nominal values, sampling ------------------
+
+
+class DispersionSet(eqx.Module):
+    """Dispersions bound to a deck (:func:`prepare`): every path resolved, nominal values known.
+
+    ``paths`` (static) lists every dispersed path, in dispersion order; :func:`draw` returns one value array per
+    path, in that order, ready for ``resolution.apply(program, values)``."""
+
+    dispersions: tuple = eqx.field(static=True)
+    paths: tuple = eqx.field(static=True)
+    slices: tuple = eqx.field(static=True)  # per dispersion: (first, stop) into paths
+    keys: tuple = eqx.field(static=True)  # per dispersion: path_hash
+    nominal: tuple  # per path: deck-unit nominal value
+    extra: tuple  # per dispersion: its sampling factor (S L), or a dummy
+    resolution: Resolution
+
+    def columns(self) -> list:
+        """Dataset column names of every dispersed element: the path, with ``[i]`` per element of an array."""
+        cols = []
+        for p, v in zip(self.paths, self.nominal):
+            size = int(np.size(v))
+            cols += [p] if np.ndim(v) == 0 else [f"{p}[{i}]" for i in range(size)]
+        return cols
+
+
+def prepare(spec, dispersions=None, program=None) -> DispersionSet:
+    """Bind ``dispersions`` (default: the deck's ``spec.dispersions``) to ``spec``: resolve every path (the resolver
+    refuses unknown, static or integer fields, naming the path), check shapes, compute sampling factors. All before
+    any compile. Raises :class:`InputError` naming ``dispersions[i]``."""
+    dispersions = tuple(spec.dispersions if dispersions is None else dispersions)
+    paths, slices, seen = [], [], {}
+    for i, d in enumerate(dispersions):
+        if not isinstance(d, (Dispersion, MultivariateNormal)):
+            raise deck_error(f"dispersions[{i}]", f"expected a dispersion object, got {d!r}")
+        for p in d.paths:
+            if p in seen:
+                raise deck_error(f"dispersions[{i}].path", f"{p!r} is already dispersed by dispersions[{seen[p]}]")
+            seen[p] = i
+        slices.append((len(paths), len(paths) + len(d.paths)))
+        paths += d.paths
+    try:
+        resolution = resolve(spec, paths, program)
+    except InputError as e:
+        owner = next((i for p, i in seen.items() if e.field and str(e.field).startswith(p)), None)
+        raise InputError(f"dispersions[{owner}].path: {e}" if owner is not None else str(e),
+                         field=e.field, problem=e.problem) from None
+    nominal = tuple(np.asarray(v, dtype=float) for v in resolution.nominal)
+    extra = []
+    for i, (d, (a, b)) in enumerate(zip(dispersions, slices)):
+        sizes = [int(np.size(v)) for v in nominal[a:b]]
+        if isinstance(d, MultivariateNormal):
+            if sum(sizes) != len(d.sigmas):
+                raise deck_error(f"dispersions[{i}].sigmas", f"expected {sum(sizes)} sigmas (the elements of "
+                                 f"{list(d.paths)}), got {len(d.sigmas)}")
+            extra.append(d.factor())
+        elif isinstance(d, GaussMarkovProfile):
+            parts = d.path.split(".")
+            if len(parts) != 3 or parts[0] != "tables" or parts[2] != "values" or parts[1] not in spec.tables:
+                raise deck_error(f"dispersions[{i}].path", f"a gauss_markov profile disperses a table's values "
+                                 f"(tables.NAME.values), got {d.path!r}")
+            if nominal[a].ndim != 1:
+                raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table")
+            extra.append(d.factor(deck_value(spec, f"tables.{parts[1]}.breakpoints")))
+        else:
+            extra.append(np.zeros(0))
+    return DispersionSet(dispersions, tuple(paths), tuple(slices), tuple(path_hash(d.paths) for d in dispersions),
+                         nominal, tuple(extra), resolution)
+
+
+def sample_values(dset: DispersionSet, seed, index) -> tuple:
+    """The dispersed values (deck units, one array per path) of sample ``index`` of the study with root ``seed``:
+    ``fold_in(PRNGKey(seed), index)``, then ``fold_in(., path_hash)`` per dispersion. Traceable."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
+    out = []
+    for d, (a, b), h, extra in zip(dset.dispersions, dset.slices, dset.keys, dset.extra):
+        k = jax.random.fold_in(key, jnp.uint32(h))
+        out += d.values(k, tuple(jnp.asarray(v) for v in dset.nominal[a:b]), extra)
+    return tuple(out)
+
+
+@eqx.filter_jit
+def _draw(dset, seed, indices):
+    return jax.vmap(lambda i: sample_values(dset, seed, i))(indices)
+
+
+def draw(dset: DispersionSet, seed, indices) -> tuple:
+    """The dispersed values of samples ``indices`` (int array): one array per path, leading axis the samples.
+    Jitted (seed and indices are traced: no recompile per seed); a sample's values are the same alone or in any
+    batch."""
+    return _draw(dset, jnp.asarray(seed, dtype=jnp.int64), jnp.asarray(indices, dtype=jnp.int64))
