@@ -10,6 +10,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._checks import check_positive
+from .._math.interp import Table1D
 from ._base import AbstractAtmosphere, AtmosphereOut
 from ._us1976 import us1976_properties
 
@@ -54,14 +55,18 @@ class US1976Atmosphere(AbstractAtmosphere):
     """U.S. Standard Atmosphere 1976 (NOAA-S/T 76-1562), 0-1000 km.
 
     ``density_scale`` [-] multiplies the standard's density (pressure, temperature and speed of sound are
-    the standard's): a density dispersion of a Monte Carlo study (1 = the standard).
+    the standard's): a density dispersion of a Monte Carlo study (1 = the standard). ``density_factor`` [-], a
+    table over geodetic altitude [m] (default 1 everywhere), multiplies it too: a dispersed density profile
+    (e.g. an altitude-correlated perturbation, :class:`flightsim_jax.studies.dispersions.GaussMarkovProfile`).
     """
 
     density_scale: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(1.0))  # [-]
+    density_factor: Table1D = eqx.field(
+        default_factory=lambda: Table1D([0.0, 1.0e6], [1.0, 1.0], name="density_factor"))  # [-] over altitude [m]
 
     def __check_init__(self):
         check_positive("US1976Atmosphere.density_scale", self.density_scale)
 
     def __call__(self, altitude):
         t, p, rho, a = us1976_properties(altitude)
-        return AtmosphereOut(self.density_scale * rho, p, t, a)
+        return AtmosphereOut(self.density_scale * self.density_factor(altitude) * rho, p, t, a)

@@ -97,6 +97,7 @@ def _locate(spec: MissionSpec, path):
             params = e.inputs[slot].params
             if key not in params:
                 raise deck_error(path, f"parameter not given at event {e.name} (given: {sorted(params)})")
+            _refuse_integer(path, spec, k, slot, key)
             if isinstance(params[key], str):
                 raise deck_error(path, f"the value is a name ({params[key]!r}), not a number; a table given by name: "
                                  f"disperse tables.{params[key]}.values")
@@ -109,6 +110,22 @@ def _locate(spec: MissionSpec, path):
             return (lambda s: s.events[k].inputs[slot].params[key]), set_param, element
     raise deck_error(path, "not a dispersable deck path (initial.KEY, tables.NAME.values, events.E.SLOT.PARAM, "
                      "events.E.criteria[j].target, events.E.delta_v, events.E.delta_mass)")
+
+
+def _refuse_integer(path, spec, k, slot, key):
+    """An integer model field (e.g. a stage index) cannot be dispersed."""
+    from ..registry import DEFAULTS, MODELS
+
+    name = DEFAULTS[slot]
+    for e in spec.events[: k + 1]:
+        if slot in e.inputs and e.inputs[slot].model is not None:
+            name = e.inputs[slot].model
+    cls = MODELS.get(slot, {}).get(name)
+    fields = {f.name: f for f in dataclasses.fields(cls)} if cls is not None else {}
+    f = fields.get(key)
+    if f is not None and f.default_factory is not dataclasses.MISSING:
+        if np.asarray(f.default_factory()).dtype.kind in "iub":
+            raise deck_error(path, f"an integer field of {cls.__name__}; it cannot be dispersed")
 
 
 def deck_value(spec: MissionSpec, path: str) -> np.ndarray:
