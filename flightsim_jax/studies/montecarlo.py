@@ -1,0 +1,521 @@
+"""Monte Carlo studies (DESIGN 7): a deck, its dispersions, a root seed, N samples in chunks of B, streamed to a
+Parquet dataset.
+
+Each chunk is one compiled, ``vmap``ped :func:`~flightsim_jax.executive.trajectory.run_mission` over
+``resolution.apply(program, values)`` (the deck's values at the dispersed paths; :mod:`.dispersions`), its batch
+axis sharded over the local devices (``jax.sharding.NamedSharding`` on a one-axis ``Mesh``). The chunk is
+written as ``chunks/chunk-NNNNN.parquet`` (temporary file, then ``os.replace``: a chunk file exists whole or not
+at all), then ``manifest.json`` (deck hash, seed, N, B, versions, chunks done; written the same way). A rerun
+skips the chunks whose files exist, so a killed study resumes to exactly the dataset of an uninterrupted one; a
+directory of another deck, seed, N or B is refused. ``spec.pkl`` keeps the deck for :func:`rerun_sample` and
+the report.
+
+One row per sample (:func:`row_columns`): ``sample``, ``chunk``, ``status`` (``executive.trajectory.STATUS``),
+``t_final`` [s]; every dispersed element (column = its deck path, ``[i]`` per array element; deck units); for
+every event ``NAME``: ``NAME.time`` [s] (NaN where it did not fire), ``NAME.steps`` (solver steps of the phase it
+ended), ``NAME.minus.Q`` and ``NAME.plus.Q`` for every ``Q`` of ``executive.trajectory.SUMMARY`` (SI units; the
+first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the two-body elements of the final
+state (:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output grid is
+off in a study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
+
+Progress (tqdm: samples/s, ETA) is reported per chunk from outside the compiled program, and the program is
+compiled with ``EQX_ON_ERROR=nan`` semantics, so that the persistent compilation cache (``jax_compilation_cache_
+dir``, on for studies) can store it (DESIGN 7: JAX does not cache executables with host callbacks). Dask
+distributed (``scheduler=``) runs the same chunk function on its workers; a chunk lost with its worker is rerun.
+"""
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import pickle
+import platform
+import time
+from importlib import metadata
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._checks import InputError
+from .._math.orbits import orbital_elements
+from ..executive.trajectory import SUMMARY, run_mission
+from ..mission.build import build_mission
+from ..mission.spec import MissionSpec
+from .dispersions import DispersionSet, draw, prepare
+
+FORMAT = 1
+ELEMENTS = ("semi_major_axis", "eccentricity", "inclination", "raan", "argument_of_latitude", "periapsis_radius",
+            "apoapsis_radius", "energy", "angular_momentum")
+"""``final.*`` columns: two-body elements of the final state (SI units, radians)."""
+CACHE_ENV = "FLIGHTSIM_JAX_CACHE"
+"""Environment variable naming the persistent compilation cache directory of studies (default
+``~/.cache/flightsim_jax/jax``; ``off`` disables it)."""
+
+
+class StudyError(InputError):
+    """A study directory that does not belong to this study (another deck, seed, N or B), or no study at all."""
+
+
+# --- identity of a study ----------------------------------------------------------------------------
+
+
+def _canonical(x):
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {"__class__": type(x).__name__, **{f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}}
+    if isinstance(x, dict):
+        return {str(k): _canonical(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(x, (list, tuple)):
+        return [_canonical(v) for v in x]
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return _canonical(np.asarray(x).tolist())
+    if isinstance(x, float):
+        return repr(x)
+    return x
+
+
+def deck_hash(spec: MissionSpec) -> str:
+    """SHA-256 of the deck as parsed (every field, its dispersions included; numbers by ``repr``)."""
+    return hashlib.sha256(json.dumps(_canonical(spec), sort_keys=True).encode()).hexdigest()
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version()}
+    for name in ("flightsim_jax", "jax", "jaxlib", "diffrax", "equinox", "numpy", "pyarrow"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+# --- the compiled chunk ----------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def cacheable():
+    """Trace with equinox's runtime checks as NaNs, not host callbacks (``EQX_ON_ERROR=nan``), so that the
+    executable can enter the persistent cache (DESIGN 7); the previous setting is restored afterwards."""
+    import equinox._errors as eqx_errors  # the module-level default that error_if reads when it is traced
+
+    before = eqx_errors.EQX_ON_ERROR
+    eqx_errors.EQX_ON_ERROR = "nan"
+    try:
+        yield
+    finally:
+        eqx_errors.EQX_ON_ERROR = before
+
+
+def enable_compilation_cache(path=None):
+    """Turn on JAX's persistent compilation cache at ``path`` (default: ``$FLIGHTSIM_JAX_CACHE`` or
+    ``~/.cache/flightsim_jax/jax``; ``"off"``: leave it off). Returns the directory or None."""
+    path = path or os.environ.get(CACHE_ENV) or str(Path.home() / ".cache" / "flightsim_jax" / "jax")
+    if path == "off":
+        return None
+    Path(path).mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return str(path)
+
+
+def study_spec(spec: MissionSpec) -> MissionSpec:
+    """The deck as a study flies it: output grid off (``output.dt = 0``)."""
+    return dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+
+
+class ChunkRunner:
+    """The compiled chunk of a study: B samples' dispersed values -> their results.
+
+    The batch axis is sharded over ``devices`` (``NamedSharding`` on a one-axis ``Mesh``; ``shard_map`` gives each
+    device its B / n_devices samples), and each device flies its samples ``lanes`` at a time (``lax.map`` over
+    blocks of a ``vmap`` of width ``lanes``). Every sample is therefore computed by the same compiled ``lanes``-wide
+    code whatever B is: XLA's code for a batch axis of another width can differ in the last bit (measured on the
+    vector field: batch 12 against 1), and adaptive step control amplifies that to ~1e-6 relative (batch 4 against
+    6: 23 % more steps in a phase with table kinks). So chunk sizes that are multiples of ``lanes`` give identical
+    datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit.
+    """
+
+    def __init__(self, spec: MissionSpec, chunk: int, devices=None, lanes: int = 4, dispersions=None):
+        self.spec = spec
+        flown = study_spec(spec)
+        self.program = build_mission(flown)
+        self.dset: DispersionSet = prepare(flown, dispersions, self.program)
+        self.devices = list(devices if devices is not None else jax.local_devices())
+        nd = len(self.devices)
+        if not isinstance(lanes, (int, np.integer)) or lanes < 1:
+            raise InputError(f"lanes: expected a positive integer, got {lanes!r}")
+        if chunk < 1 or chunk % (nd * lanes):
+            raise InputError(f"chunk: expected a positive multiple of lanes x devices ({lanes} x {nd}), got {chunk}")
+        self.chunk, self.lanes = int(chunk), int(lanes)
+        mesh = jax.sharding.Mesh(np.asarray(self.devices), ("batch",))
+        spec_b = jax.sharding.PartitionSpec("batch")
+        self.sharding = jax.sharding.NamedSharding(mesh, spec_b)
+        program, resolution = self.program, self.dset.resolution
+        mu = program.models.gravity.mu()
+
+        def one(values):
+            result = run_mission(resolution.apply(program, values))
+            return result, orbital_elements(result.y_final.r, result.y_final.v, mu)
+
+        def local(values):  # this device's samples, `lanes` at a time
+            blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]), values)
+            out = jax.lax.map(jax.vmap(one), blocks)
+            return jax.tree.map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), out)
+
+        sharded = jax.shard_map(local, mesh=mesh, in_specs=spec_b, out_specs=spec_b, check_vma=False)
+        self._fn = jax.jit(sharded, in_shardings=self.sharding, out_shardings=self.sharding)
+        self._compiled = None
+        self.compile_s = None
+
+    def values(self, seed, indices):
+        return jax.device_get(draw(self.dset, seed, indices))
+
+    def compile(self):
+        if self._compiled is None:
+            t = time.perf_counter()
+            example = jax.device_put(self.values(0, np.zeros(self.chunk, np.int64)), self.sharding)
+            with cacheable():
+                self._compiled = self._fn.lower(example).compile()
+            self.compile_s = time.perf_counter() - t
+        return self._compiled
+
+    def run(self, seed, indices):
+        """Fly samples ``indices`` (at most B; padded with copies of the last and dropped): ``(values, result,
+        elements)`` as host arrays, one leading row per index."""
+        indices = np.asarray(indices, dtype=np.int64)
+        n = indices.size
+        if not 0 < n <= self.chunk:
+            raise ValueError(f"a chunk flies 1 ... {self.chunk} samples, got {n}")
+        padded = np.concatenate([indices, np.full(self.chunk - n, indices[-1])])
+        values = self.values(seed, padded)
+        out = jax.device_get(self.compile()(jax.device_put(values, self.sharding)))
+        return jax.tree.map(lambda a: np.asarray(a)[:n], (values, *out))
+
+
+_RUNNERS = {}
+
+
+def chunk_runner(spec: MissionSpec, chunk: int, devices=None, lanes: int = 4) -> ChunkRunner:
+    """A :class:`ChunkRunner`, shared within the process by deck, B, devices and lanes (one compile)."""
+    devices = tuple(devices if devices is not None else jax.local_devices())
+    key = (deck_hash(spec), chunk, lanes, tuple(str(d) for d in devices))
+    if key not in _RUNNERS:
+        _RUNNERS[key] = ChunkRunner(spec, chunk, devices, lanes)
+    return _RUNNERS[key]
+
+
+# --- rows ------------------------------------------------------------------------------------------
+
+
+def rows(runner: ChunkRunner, indices, chunk_index, values, result, elements) -> dict:
+    """The dataset columns (name -> 1-D NumPy array) of a flown chunk (see the module docstring)."""
+    prog = runner.program
+    names = prog.layout.event_names
+    n = len(indices)
+    cols = {"sample": np.asarray(indices, np.int64), "chunk": np.full(n, chunk_index, np.int64),
+            "status": np.asarray(result.status, np.int64), "t_final": np.asarray(result.t_final, float)}
+    for path, v in zip(runner.dset.paths, values):
+        v = np.asarray(v, float).reshape(n, -1)
+        if v.shape[1] == 1 and np.ndim(runner.dset.nominal[runner.dset.paths.index(path)]) == 0:
+            cols[path] = v[:, 0]
+        else:
+            for i in range(v.shape[1]):
+                cols[f"{path}[{i}]"] = v[:, i]
+    index = np.asarray(result.log.index)  # (n, slots)
+    last_op = int(np.asarray(prog.structure.last_op))
+    for k, name in enumerate(names):
+        hit = index == k
+        fired = hit.any(axis=1)
+        slot = np.argmax(hit, axis=1)
+        take = lambda a: np.where(fired, np.asarray(a)[np.arange(n), slot], np.nan)  # noqa: E731
+        cols[f"{name}.time"] = take(result.log.time)
+        cols[f"{name}.steps"] = np.where(fired, np.asarray(result.log.steps)[np.arange(n), slot], -1).astype(np.int64)
+        for q in SUMMARY:
+            cols[f"{name}.minus.{q}"] = take(result.log.summary_minus[q]) if k > 0 else np.full(n, np.nan)
+            cols[f"{name}.plus.{q}"] = take(result.log.summary_plus[q]) if k != last_op else np.full(n, np.nan)
+    for q in ELEMENTS:
+        cols[f"final.{q}"] = np.asarray(elements[q], float)
+    return cols
+
+
+def row_columns(spec: MissionSpec) -> list:
+    """The column names of a study's dataset, in order (without flying anything)."""
+    names = [e.name for e in spec.events]
+    dset = prepare(spec)
+    cols = ["sample", "chunk", "status", "t_final"] + dset.columns()
+    for name in names:
+        cols += [f"{name}.time", f"{name}.steps"]
+        for q in SUMMARY:
+            cols += [f"{name}.minus.{q}", f"{name}.plus.{q}"]
+    return cols + [f"final.{q}" for q in ELEMENTS]
+
+
+# --- files -----------------------------------------------------------------------------------------
+
+
+def _atomic_write_bytes(path: Path, data: bytes):
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _write_chunk(directory: Path, c: int, cols: dict):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.table(cols), sink)
+    _atomic_write_bytes(chunk_path(directory, c), sink.getvalue().to_pybytes())
+
+
+def chunk_path(directory, c) -> Path:
+    return Path(directory) / "chunks" / f"chunk-{c:05d}.parquet"
+
+
+def chunks_done(directory) -> list:
+    """Indices of the chunks whose files exist (each complete: written atomically)."""
+    d = Path(directory) / "chunks"
+    return sorted(int(p.stem.split("-")[1]) for p in d.glob("chunk-*.parquet")) if d.exists() else []
+
+
+def read_manifest(directory) -> dict:
+    p = Path(directory) / "manifest.json"
+    if not p.exists():
+        raise StudyError(f"{directory}: not a Monte Carlo study directory (no manifest.json)")
+    return json.loads(p.read_text())
+
+
+def load_spec(directory) -> MissionSpec:
+    """The deck a study directory was run with (checked against the manifest's hash)."""
+    spec = pickle.loads((Path(directory) / "spec.pkl").read_bytes())
+    if deck_hash(spec) != read_manifest(directory)["deck_hash"]:
+        raise StudyError(f"{directory}: spec.pkl does not match the manifest's deck hash")
+    return spec
+
+
+def _open(directory: Path, spec, seed, samples, chunk, lanes, n_devices, runner_columns) -> dict:
+    """Create the study directory, or check that it holds this study; returns the manifest."""
+    want = dict(deck_hash=deck_hash(spec), seed=int(seed), samples=int(samples), chunk=int(chunk), lanes=int(lanes))
+    mpath = directory / "manifest.json"
+    if mpath.exists():
+        have = json.loads(mpath.read_text())
+        if have.get("deck_hash") != want["deck_hash"]:
+            raise StudyError(f"{directory} holds a study of another deck ({have.get('deck_name')!r}, hash "
+                             f"{str(have.get('deck_hash'))[:12]}…; this deck {spec.name!r} has hash "
+                             f"{want['deck_hash'][:12]}…): choose another --out directory, or delete it")
+        for key in ("seed", "samples", "chunk", "lanes"):
+            if have.get(key) != want[key]:
+                raise StudyError(f"{directory} holds a study with {key} = {have.get(key)} (asked for {want[key]}): "
+                                 "resume it with the same settings, or choose another --out directory")
+        return have
+    if directory.exists() and any(directory.iterdir()):
+        raise StudyError(f"{directory} exists and is not a study directory: choose another --out directory")
+    (directory / "chunks").mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(directory / "spec.pkl", pickle.dumps(spec))
+    manifest = dict(format=FORMAT, deck_name=spec.name, **want, n_chunks=-(-samples // chunk),
+                    devices=n_devices, dispersed=runner_columns, versions=versions(),
+                    created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), chunks_done=[])
+    _atomic_write_bytes(mpath, json.dumps(manifest, indent=1).encode())
+    return manifest
+
+
+def _update_manifest(directory: Path, manifest: dict):
+    manifest["chunks_done"] = chunks_done(directory)
+    manifest["updated"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    _atomic_write_bytes(directory / "manifest.json", json.dumps(manifest, indent=1).encode())
+
+
+# --- the study -------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class StudySummary:
+    """What :func:`run_study` did: the directory, chunks run now and before, wall time, compile time."""
+
+    directory: Path
+    chunks_run: tuple
+    chunks_skipped: tuple
+    wall_s: float
+    compile_s: float | None
+    samples_per_s: float | None
+
+
+def chunk_indices(samples, chunk, c) -> np.ndarray:
+    return np.arange(c * chunk, min((c + 1) * chunk, samples), dtype=np.int64)
+
+
+def run_study(spec: MissionSpec, out, *, samples: int, chunk: int = 64, seed: int = 0, lanes: int = 4,
+              devices=None, scheduler=None, progress: bool = True, cache=None,
+              stop_after: int | None = None) -> StudySummary:
+    """Run (or resume) the Monte Carlo study of ``spec`` (its ``[[dispersions]]``) into directory ``out``.
+
+    ``samples`` N, ``chunk`` B (a multiple of lanes x devices), root ``seed``; ``lanes``: the ``vmap`` width each
+    device flies at a time (:class:`ChunkRunner`; the dataset is the same for every B that it divides, and
+    depends on it in the last bits); ``devices``: the local devices to
+    shard each chunk over (default all); ``scheduler``: None (this process), ``"local"`` (a Dask ``LocalCluster``
+    of two worker processes) or a Dask scheduler address; ``cache``: the persistent compilation cache directory
+    (:func:`enable_compilation_cache`); ``stop_after``: run at most this many chunks now (the rest on a rerun).
+    Bad dispersions, a bad chunk size or a directory of another study raise :class:`InputError` before anything
+    is compiled.
+    """
+    if not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise InputError(f"samples: expected a positive integer, got {samples!r}")
+    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise InputError(f"chunk: expected a positive integer, got {chunk!r}")
+    directory = Path(out)
+    enable_compilation_cache(cache)
+    t_start = time.perf_counter()
+    n_chunks = -(-samples // chunk)
+    if scheduler is not None:
+        columns = prepare(spec).columns()  # checks the dispersions here, before any worker compiles
+        manifest = _open(directory, spec, seed, samples, chunk, lanes, None, columns)
+        return _run_dask(spec, directory, manifest, samples, chunk, seed, scheduler, progress, t_start, stop_after)
+    runner = chunk_runner(spec, chunk, devices, lanes)
+    manifest = _open(directory, spec, seed, samples, chunk, lanes, len(runner.devices), runner.dset.columns())
+    for stale in (directory / "chunks").glob(".*.tmp-*"):  # a chunk being written when the study was killed
+        stale.unlink()
+    done = set(chunks_done(directory))
+    todo = [c for c in range(n_chunks) if c not in done]
+    if stop_after is not None:
+        todo = todo[:stop_after]
+    bar = _bar(progress, samples, sum(len(chunk_indices(samples, chunk, c)) for c in done))
+    t_run = None
+    for c in todo:
+        indices = chunk_indices(samples, chunk, c)
+        runner.compile()
+        t_run = t_run or time.perf_counter()
+        values, result, elements = runner.run(seed, indices)
+        _write_chunk(directory, c, rows(runner, indices, c, values, result, elements))
+        _update_manifest(directory, manifest)
+        if bar is not None:
+            bar.update(len(indices))
+    if bar is not None:
+        bar.close()
+    flown = sum(len(chunk_indices(samples, chunk, c)) for c in todo)
+    rate = flown / (time.perf_counter() - t_run) if t_run else None
+    _update_manifest(directory, manifest)
+    return StudySummary(directory, tuple(todo), tuple(sorted(done)), time.perf_counter() - t_start,
+                        runner.compile_s, rate)
+
+
+def _bar(progress, total, initial):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="sample", desc="Monte Carlo", smoothing=0.3)
+
+
+# --- Dask distributed ------------------------------------------------------------------------------
+
+
+def _dask_chunk(directory: str, c: int, cache) -> int:
+    """One chunk on a Dask worker: the study's deck from ``directory``, flown and written there."""
+    enable_compilation_cache(cache)
+    manifest = read_manifest(directory)
+    spec = load_spec(directory)
+    runner = chunk_runner(spec, manifest["chunk"], lanes=manifest["lanes"])
+    indices = chunk_indices(manifest["samples"], manifest["chunk"], c)
+    values, result, elements = runner.run(manifest["seed"], indices)
+    _write_chunk(Path(directory), c, rows(runner, indices, c, values, result, elements))
+    return c
+
+
+def _run_dask(spec, directory, manifest, samples, chunk, seed, scheduler, progress, t_start, stop_after):
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        for stale in (directory / "chunks").glob(".*.tmp-*"):
+            stale.unlink()
+        done = set(chunks_done(directory))
+        todo = [c for c in range(-(-samples // chunk)) if c not in done]
+        if stop_after is not None:
+            todo = todo[:stop_after]
+        cache = jax.config.jax_compilation_cache_dir
+        futures = [client.submit(_dask_chunk, str(directory), c, cache, key=f"chunk-{deck_hash(spec)[:8]}-{c}",
+                                 retries=3, pure=False) for c in todo]
+        bar = _bar(progress, samples, sum(len(chunk_indices(samples, chunk, c)) for c in done))
+        for fut in as_completed(futures):
+            c = fut.result()
+            _update_manifest(directory, manifest)
+            if bar is not None:
+                bar.update(len(chunk_indices(samples, chunk, c)))
+        if bar is not None:
+            bar.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    _update_manifest(directory, manifest)
+    return StudySummary(directory, tuple(todo), tuple(sorted(done)), time.perf_counter() - t_start, None, None)
+
+
+# --- reading back, re-flying one sample -----------------------------------------------------------
+
+
+def load_dataset(directory, columns=None):
+    """The study's dataset as a pandas DataFrame, one row per sample, sorted by ``sample`` (from the files)."""
+    import pyarrow.parquet as pq
+
+    files = [chunk_path(directory, c) for c in chunks_done(directory)]
+    if not files:
+        raise StudyError(f"{directory}: no finished chunks")
+    import pyarrow as pa
+
+    table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+    return table.to_pandas().sort_values("sample", kind="stable").reset_index(drop=True)
+
+
+def rerun_sample(directory, sample: int, *, history: bool = True):
+    """Re-fly sample ``sample`` of a study: ``(row, program, result)``.
+
+    ``row``: its dataset row recomputed by the study's own compiled chunk program (the sample in a batch of
+    copies), so it matches the stored row bit for bit on the same device count. ``program``/``result``: the
+    dispersed Program with the deck's output grid and its unbatched run with the time history (``history=True``;
+    a different compiled program, so its values agree with the row to the solver tolerance, not bit for bit).
+    """
+    manifest = read_manifest(directory)
+    spec = load_spec(directory)
+    if not 0 <= sample < manifest["samples"]:
+        raise InputError(f"--sample: expected 0 ... {manifest['samples'] - 1}, got {sample}")
+    runner = chunk_runner(spec, manifest["chunk"], lanes=manifest["lanes"])
+    values, result, elements = runner.run(manifest["seed"], np.array([sample]))
+    row = {k: v[0] for k, v in rows(runner, [sample], sample // manifest["chunk"], values, result, elements).items()}
+    program, flown = None, None
+    if history:
+        program = runner.dset.resolution.apply(build_mission(spec), [jnp.asarray(v[0]) for v in values])
+        flown = jax.block_until_ready(run_mission(program))
+    return row, program, flown
+
+
+def stored_row(directory, sample: int) -> dict:
+    """Sample ``sample``'s row as stored in the dataset."""
+    import pyarrow.parquet as pq
+
+    manifest = read_manifest(directory)
+    table = pq.read_table(chunk_path(directory, sample // manifest["chunk"])).to_pandas()
+    (row,) = table[table["sample"] == sample].to_dict("records")
+    return row
+
+
+def equal_rows(a: dict, b: dict) -> list:
+    """Columns where rows ``a`` and ``b`` differ (NaN equals NaN; exact comparison)."""
+    bad = []
+    for k in a:
+        x, y = np.asarray(a[k]), np.asarray(b.get(k, np.nan))
+        if not (np.array_equal(x, y) or (x.dtype.kind == "f" and np.isnan(x) and np.isnan(y))):
+            bad.append(k)
+    return bad
+
