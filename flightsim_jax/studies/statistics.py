@@ -1,0 +1,183 @@
+"""Statistics of a Monte Carlo study, read from its Parquet dataset (never from an in-memory batch).
+
+* :func:`describe`: per column (event times, t⁻/t⁺ summaries, final elements) the count, mean, standard deviation
+  and the percentiles 0.135 / 2.5 / 50 / 97.5 / 99.865 % (the ±3σ and ±2σ-ish two-sided points of a normal), each
+  with a bootstrap confidence interval (``scipy.stats.bootstrap``, percentile method); failed samples (status
+  ≠ 0) are excluded and listed (:func:`status_table`).
+* :func:`ellipse`: a 2-D dispersion ellipse at a stated probability. For a 2-D Gaussian the ellipse
+  ``d^2 = k^2`` (Mahalanobis) holds ``P = 1 - exp(-k^2 / 2)`` (chi-square, 2 degrees of freedom): the "3σ"
+  ellipse (k = 3) holds 98.89 %, not 99.73 %; the 99.73 % ellipse has k = 3.44.
+* :func:`samples_for_reliability`: the number of samples, all successful (or with at most ``failures``), needed
+  to show a success probability R at confidence C (binomial order statistics; zero failures: ``n = ln(1 - C) /
+  ln R`` rounded up, 852 for R = 99.73 % at C = 90 %).
+"""
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import stats
+
+from ..executive.trajectory import STATUS
+
+PERCENTILES = (0.135, 2.5, 50.0, 97.5, 99.865)
+"""Percentiles [%] of :func:`describe`."""
+THREE_SIGMA_2D = 1.0 - math.exp(-4.5)
+"""Probability inside the "3σ" ellipse of a 2-D Gaussian: 0.98889."""
+
+
+def _frame(data, columns=None):
+    import pandas as pd
+
+    if isinstance(data, pd.DataFrame):
+        return data
+    from .montecarlo import load_dataset
+
+    return load_dataset(data, columns=None if columns is None else ["sample", "status", *columns])
+
+
+def status_table(data) -> dict:
+    """``{"counts": {status name: count}, "failed": [(sample, status name), ...]}`` of a dataset (directory or
+    DataFrame)."""
+    df = _frame(data, [])
+    counts = {STATUS.get(int(c), f"status {c}"): int(n) for c, n in df["status"].value_counts().sort_index().items()}
+    bad = df[df["status"] != 0]
+    return {"counts": counts, "failed": [(int(s), STATUS.get(int(c), str(c))) for s, c in zip(bad["sample"],
+                                                                                             bad["status"])]}
+
+
+def default_columns(columns: Sequence[str]) -> list:
+    """The report's columns: each event's time, apsis altitudes and speed at t⁺, and the final elements."""
+    keep = []
+    for c in columns:
+        if c.endswith(".time") or c.startswith("final.") or any(
+                c.endswith(f".plus.{q}") for q in ("apoapsis_altitude", "periapsis_altitude", "inertial_speed",
+                                                   "altitude")):
+            keep.append(c)
+    return keep
+
+
+def describe(data, columns: Sequence[str] | None = None, *, confidence: float = 0.95, n_resamples: int = 999,
+             seed: int = 0):
+    """Statistics of ``columns`` (default :func:`default_columns`) over the successful samples (status 0) of a
+    dataset (a study directory or its DataFrame). Returns a pandas DataFrame indexed by column: ``n``, ``mean``,
+    ``std`` (ddof 1), ``p<q>`` for each of :data:`PERCENTILES`, and ``<stat>_lo``/``<stat>_hi``: the bootstrap
+    ``confidence`` interval of each (``n_resamples`` resamples, generator ``seed``). Columns with NaN in successful
+    samples (events that did not fire in all of them) use the samples where they are finite (``n`` says how many).
+    """
+    import pandas as pd
+
+    df = _frame(data, columns)
+    ok = df[df["status"] == 0]
+    if columns is None:
+        columns = default_columns([c for c in df.columns if c not in ("sample", "chunk", "status")])
+    rng = np.random.default_rng(seed)
+    stat_names = ["mean", "std"] + [f"p{q:g}" for q in PERCENTILES]
+
+    def statistic(x, axis=-1):
+        return np.concatenate([np.mean(x, axis=axis)[None], np.std(x, axis=axis, ddof=1)[None],
+                               np.percentile(x, PERCENTILES, axis=axis)])
+
+    out = {}
+    for c in columns:
+        x = ok[c].to_numpy(dtype=float)
+        x = x[np.isfinite(x)]
+        row = {"n": x.size}
+        if x.size >= 2:
+            point = statistic(x)
+            if np.ptp(x) > 0:
+                boot = stats.bootstrap((x,), statistic, confidence_level=confidence, n_resamples=n_resamples,
+                                       method="percentile", vectorized=True, rng=rng)
+                lo, hi = boot.confidence_interval
+            else:
+                lo = hi = point
+            for name, p, a, b in zip(stat_names, point, lo, hi):
+                row[name], row[f"{name}_lo"], row[f"{name}_hi"] = float(p), float(a), float(b)
+        out[c] = row
+    return pd.DataFrame.from_dict(out, orient="index")
+
+
+def ellipse(x, y, *, probability: float | None = None, sigma: float | None = None) -> dict:
+    """The dispersion ellipse of samples ``(x, y)`` holding ``probability`` of a 2-D Gaussian with their mean and
+    covariance, or the ``sigma`` ellipse (Mahalanobis radius ``sigma``; its probability ``1 - exp(-sigma^2/2)``).
+
+    Returns ``center`` (2,), ``semi_axes`` (major, minor) [units of x, y], ``angle`` [rad] of the major axis from
+    the x axis, ``k`` (the Mahalanobis radius), ``probability``, ``covariance`` (2, 2) and ``inside``: the fraction
+    of the samples inside the ellipse."""
+    if (probability is None) == (sigma is None):
+        raise ValueError("give probability or sigma")
+    xy = np.stack([np.asarray(x, float), np.asarray(y, float)], axis=1)
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    k = float(sigma) if sigma is not None else math.sqrt(stats.chi2.ppf(probability, 2))
+    p = float(stats.chi2.cdf(k * k, 2))
+    center = xy.mean(axis=0)
+    cov = np.cov(xy.T)
+    w, v = np.linalg.eigh(cov)
+    d = xy - center
+    m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
+    return dict(center=center, semi_axes=(k * math.sqrt(w[1]), k * math.sqrt(w[0])),
+                angle=math.atan2(v[1, 1], v[0, 1]), k=k, probability=p, covariance=cov,
+                inside=float(np.mean(m2 <= k * k)))
+
+
+def samples_for_reliability(reliability: float, confidence: float, failures: int = 0) -> int:
+    """Smallest number of samples ``n`` such that observing at most ``failures`` failures shows a success
+    probability of at least ``reliability`` at ``confidence``: ``P(X <= failures; n, 1 - R) <= 1 - C``
+    (binomial; zero failures: ``ceil(ln(1 - C) / ln R)``)."""
+    if not (0 < reliability < 1 and 0 < confidence < 1) or failures < 0:
+        raise ValueError("reliability and confidence in (0, 1), failures >= 0")
+    n = max(failures + 1, math.ceil(math.log(1 - confidence) / math.log(reliability)))
+    while stats.binom.cdf(failures, n, 1 - reliability) > 1 - confidence:
+        n += 1
+    while n > failures + 1 and stats.binom.cdf(failures, n - 1, 1 - reliability) <= 1 - confidence:
+        n -= 1
+    return n
+
+
+def report(directory, columns: Sequence[str] | None = None) -> str:
+    """The text report of a study directory: manifest, status counts with the failed samples, statistics with
+    bootstrap intervals, apsis ellipses at the last event with both apsides, and the samples needed for
+    99.73 % / 90 %."""
+    from .montecarlo import read_manifest
+
+    manifest = read_manifest(directory)
+    status = status_table(directory)
+    n = sum(status["counts"].values())
+    lines = [f"Monte Carlo study {directory}: deck {manifest['deck_name']!r} (hash {manifest['deck_hash'][:12]}…), "
+             f"seed {manifest['seed']}, {n} of {manifest['samples']} samples in chunks of {manifest['chunk']}"]
+    lines.append("status: " + ", ".join(f"{k}: {v}" for k, v in status["counts"].items()))
+    if status["failed"]:
+        shown = ", ".join(f"{s} ({why})" for s, why in status["failed"][:50])
+        lines.append(f"excluded from the statistics ({len(status['failed'])} failed samples): {shown}"
+                     + (" …" if len(status["failed"]) > 50 else ""))
+    table = describe(directory, columns)
+    lines.append("")
+    lines.append(f"{'quantity':<40} {'n':>6} {'mean':>15} {'std':>12} " + " ".join(f"{'p' + format(q, 'g'):>15}"
+                                                                                  for q in PERCENTILES))
+    for name, r in table.iterrows():
+        if r["n"] < 2:
+            continue
+        lines.append(f"{name:<40} {int(r['n']):>6} {r['mean']:>15.6g} {r['std']:>12.4g} "
+                     + " ".join(f"{r[f'p{q:g}']:>15.6g}" for q in PERCENTILES))
+        lines.append(f"{'  95 % bootstrap interval':<40} {'':>6} {_ci(r, 'mean'):>15} {_ci(r, 'std'):>12} "
+                     + " ".join(f"{_ci(r, f'p{q:g}'):>15}" for q in PERCENTILES))
+    apo = [c for c in table.index if c.endswith(".plus.apoapsis_altitude") and table.loc[c, "n"] >= 3]
+    if apo:
+        df = _frame(directory)
+        ok = df[df["status"] == 0]
+        for c in apo[-1:]:
+            peri = c.replace("apoapsis", "periapsis")
+            for label, kw in (("3-sigma (98.89 %)", dict(sigma=3.0)), ("99.73 %", dict(probability=0.9973))):
+                e = ellipse(ok[c], ok[peri], **kw)
+                lines.append(f"{c.split('.')[0]} t+ apoapsis/periapsis altitude {label} ellipse: center "
+                             f"({e['center'][0]:.1f}, {e['center'][1]:.1f}) m, semi-axes {e['semi_axes'][0]:.1f} x "
+                             f"{e['semi_axes'][1]:.1f} m at {math.degrees(e['angle']):.1f} deg, holds "
+                             f"{100 * e['inside']:.2f} % of the samples")
+    lines.append(f"samples needed with zero failures for 99.73 % success at 90 % confidence: "
+                 f"{samples_for_reliability(0.9973, 0.90)}")
+    return "\n".join(lines)
+
+
+def _ci(r, name):
+    lo, hi = r.get(f"{name}_lo"), r.get(f"{name}_hi")
+    return f"[{lo:.4g}, {hi:.4g}]" if lo is not None and np.isfinite(lo) else ""
