@@ -448,8 +448,8 @@ def _data_region(events, sel: _Selection):
         raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity' needs a state "
                          "before the event; use 'launch' at the first event")
 
-    def stack(trees):
-        return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+    def stack(trees):  # stacked in NumPy, one device array per leaf (eager jnp.stack per leaf costs ~0.2 s)
+        return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
 
     return stack(per_event_models), stack(per_event_mask), stack(per_event_code), per_event_models[0]
 
@@ -482,31 +482,38 @@ def _output_grid(spec, t0):
 
 def _launch_frame(spec, events):
     """q_eci_ned of the launch site at the initial epoch (the default attitude reference)."""
-    ini = spec.initial
     earth_in = events[0].inputs.get("earth")
     name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
     path = f"events[0] ({events[0].name}).earth"
     cls = _model_class(path, "earth", name)
     given = {} if earth_in is None else earth_in.params
     earth_model = _instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given)
-    lat, lon = (np.deg2rad(float(ini[k])) for k in ("latitude_deg", "longitude_deg"))
-    return quat_multiply(q_eci_ecef(earth_model, float(ini.get("t0", 0.0))), q_ecef_ned(lat, lon))
+    return launch_frame_of(spec.initial, earth_model)
+
+
+def launch_frame_of(initial: dict, earth):
+    """q_eci_ned (4,) of the launch site of ``initial`` (the ``[initial]`` values, deck units: degrees) at its
+    epoch ``t0`` [s], for the Earth model ``earth``; traceable in the latitude and longitude."""
+    lat, lon = (jnp.deg2rad(jnp.asarray(initial[k], dtype=float)) for k in ("latitude_deg", "longitude_deg"))
+    return quat_multiply(q_eci_ecef(earth, float(initial.get("t0", 0.0))), q_ecef_ned(lat, lon))
 
 
 def _initial_state(spec, models0):
-    ini = dict(spec.initial)
-    ini.pop("t0", None)
-    kwargs = {}
-    for key, value in ini.items():
-        kwargs[key] = tuple(value) if isinstance(value, list) else value
+    if "mass_kg" not in spec.initial and getattr(models0.mass, "liftoff_mass", None) is None:
+        raise deck_error("initial.mass_kg", f"missing (the mass model {type(models0.mass).__name__} gives no "
+                         "liftoff mass)")
+    return initial_state_of(spec.initial, models0)
+
+
+def initial_state_of(initial: dict, models0):
+    """The initial :class:`State` from the ``[initial]`` values (deck units) and the models in force after the
+    first event's t⁰ (the Earth model; the mass model's liftoff mass when ``mass_kg`` is not given). Traceable
+    in the numeric values, so that a study can re-derive the state of dispersed initial conditions."""
+    kwargs = {key: tuple(value) if isinstance(value, list) else value for key, value in initial.items() if key != "t0"}
     if "mass_kg" not in kwargs:
-        liftoff = getattr(models0.mass, "liftoff_mass", None)
-        if liftoff is None:
-            raise deck_error("initial.mass_kg", f"missing (the mass model {type(models0.mass).__name__} gives no "
-                             "liftoff mass)")
-        kwargs["mass_kg"] = float(liftoff())
-    kwargs.setdefault("extras", {})[ANGULAR_RATE_EXTRA] = 0.0
-    return initial_state(models0.earth, t0=float(spec.initial.get("t0", 0.0)), **kwargs)
+        kwargs["mass_kg"] = models0.mass.liftoff_mass()
+    kwargs["extras"] = {ANGULAR_RATE_EXTRA: 0.0}
+    return initial_state(models0.earth, t0=float(initial.get("t0", 0.0)), **kwargs)
 
 
 def _criteria_layout(spec, events, names, models0, y0, candidates):

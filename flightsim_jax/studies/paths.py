@@ -1,0 +1,469 @@
+"""Deck paths: naming a deck input, and resolving it to the :class:`Program` leaves it feeds (DESIGN 7).
+
+A study (Monte Carlo, targeting, sensitivities) varies inputs named as in the deck::
+
+    initial.latitude_deg             initial.velocity_ned[0]
+    tables.cd_launch.values          tables.cd_launch.values[3]
+    events.E4.propulsion.thrust_vac  events[3].propulsion.thrust_vac
+    events.E6.guidance.pitch_deg     events.E1.mass.dry_masses[2]
+    events.E7.criteria[0].target     events.E5.delta_v[0]   events.E5.delta_mass
+
+``[i]`` selects one element (flat, row-major index) of an array value; without it the path names the whole
+value. The value must be given in the deck at that place; values are in deck units (degrees for ``*_deg``).
+
+One input can feed many leaves: the event's row of the data region, later rows where a re-selection
+re-initialises the model from its running values, ``models`` for the first event, the liftoff mass in
+``y0.m``. Rather than mirror that bookkeeping of input processing, :func:`resolve` asks input processing
+itself: it rebuilds the program with each element nudged and records which leaves moved and by how much.
+It accepts the path only if the map is linear (checked by a second nudge of half the size), and then
+:meth:`Resolution.apply` is exact: ``leaf = leaf_nominal + coefficient * (value - nominal)``. Initial
+conditions feed the initial state and the launch-frame attitude references nonlinearly (geodetic to ECI);
+for those ``apply`` re-derives both with the same traceable functions input processing uses.
+Resolving costs one build per array element plus one per path (~0.3 s each for the bundled deck).
+"""
+
+import dataclasses
+import re
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._checks import InputError, deck_error, did_you_mean
+from ..dynamics.vector_field import SLOTS
+from ..executive.program import Program
+from ..mission.build import build_mission, initial_state_of, launch_frame_of
+from ..mission.spec import MissionSpec
+
+_SEGMENT = re.compile(r"^([^.\[\]]+)((?:\[\d+\])*)$")
+_STATIC_ROOTS = {"solver": "solver settings", "output": "output settings", "mission": "mission metadata"}
+_STATIC_EVENT_FIELDS = ("name", "class", "event_class", "description", "jettison", "delta_v_frame", "inputs")
+_STATIC_CRITERION_FIELDS = ("quantity", "direction", "since")
+_LAUNCH_KEYS = ("latitude_deg", "longitude_deg")
+_STEPS = (2.0 ** -3, 2.0 ** -10, 2.0 ** -20)
+"""Relative sizes of the nudges :func:`resolve` probes linear inputs with, largest first (exact powers of two:
+the larger the nudge, the more exact the coefficient of a linear map)."""
+_INITIAL_STEP = 2.0 ** -20
+"""Relative nudge of an initial condition (only to find the leaves it feeds)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Where:
+    """Where a path points in a :class:`MissionSpec`: ``kind`` and its keys, and the flat element ``index``
+    (``None``: the whole value)."""
+
+    kind: str  # "initial" | "table" | "param" | "criterion" | "event"
+    keys: tuple
+    index: int | None
+
+
+def _segments(path: str):
+    if not isinstance(path, str) or not path:
+        raise InputError(f"deck path: expected a string such as 'events.E4.propulsion.thrust_vac', got {path!r}")
+    out = []
+    for seg in path.split("."):
+        m = _SEGMENT.match(seg)
+        if not m:
+            raise deck_error(path, f"malformed deck path (segment {seg!r}; expected name or name[index])")
+        out.append((m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]))
+    return out
+
+
+def _one_index(path, indices):
+    if len(indices) > 1:
+        raise deck_error(path, "give one flat element index, e.g. values[3] (row-major for a 2-D value)")
+    return indices[0] if indices else None
+
+
+def _locate(spec: MissionSpec, path: str) -> _Where:
+    """The :class:`_Where` of ``path``, with every way it can be wrong reported under the path."""
+    segs = _segments(path)
+    root, root_idx = segs[0]
+    if root in _STATIC_ROOTS:
+        raise deck_error(path, f"{_STATIC_ROOTS[root]} are static (they shape the compiled program); only numeric "
+                         "inputs under initial, tables and events can be varied")
+    if root == "initial":
+        if len(segs) != 2 or root_idx:
+            raise deck_error(path, "expected initial.KEY or initial.KEY[i]")
+        key, idx = segs[1]
+        if key not in spec.initial:
+            raise deck_error(path, f"not given in [initial] (given: {sorted(spec.initial)})"
+                             f"{did_you_mean(key, spec.initial)}")
+        if key == "t0":
+            raise deck_error(path, "the initial epoch is static (it sets the output grid)")
+        return _Where("initial", (key,), _one_index(path, idx))
+    if root == "tables":
+        if len(segs) != 3 or root_idx or segs[1][1]:
+            raise deck_error(path, "expected tables.NAME.values or tables.NAME.breakpoints (with [i] for one element)")
+        (name, _), (field, idx) = segs[1], segs[2]
+        if name not in spec.tables:
+            raise deck_error(path, f"no table {name!r} (tables: {sorted(spec.tables)}){did_you_mean(name, spec.tables)}")
+        if field not in ("values", "breakpoints"):
+            raise deck_error(path, f"a table has values and breakpoints, not {field!r}"
+                             f"{did_you_mean(field, ('values', 'breakpoints'))}")
+        return _Where("table", (name, field), _one_index(path, idx))
+    if root != "events":
+        raise deck_error(path, f"unknown root {root!r} (expected initial, tables or events)"
+                         f"{did_you_mean(root, ('initial', 'tables', 'events'))}")
+    names = [e.name for e in spec.events]
+    if root_idx:
+        k, rest = _one_index(path, root_idx), segs[1:]
+        if k >= len(names):
+            raise deck_error(path, f"events[{k}]: the deck has {len(names)} events")
+    else:
+        if len(segs) < 2 or segs[1][1]:
+            raise deck_error(path, "expected events.NAME.... or events[k]....")
+        if segs[1][0] not in names:
+            raise deck_error(path, f"no event {segs[1][0]!r} (events: {names}){did_you_mean(segs[1][0], names)}")
+        k, rest = names.index(segs[1][0]), segs[2:]
+    event = spec.events[k]
+    where = f"events[{k}] ({event.name})"
+    if not rest:
+        raise deck_error(path, "names an event, not a numeric input of it")
+    head, head_idx = rest[0]
+    if head == "criteria":
+        j = _one_index(path, head_idx)
+        if j is None or len(rest) != 2 or rest[1][1]:
+            raise deck_error(path, "expected criteria[j].target or criteria[j].scale")
+        if j >= len(event.criteria):
+            raise deck_error(path, f"{where} has {len(event.criteria)} criteria")
+        field = rest[1][0]
+        if field in _STATIC_CRITERION_FIELDS:
+            raise deck_error(path, f"a criterion's {field} is static (it shapes the compiled program); target and "
+                             "scale can be varied")
+        if field not in ("target", "scale"):
+            raise deck_error(path, f"a criterion has no numeric field {field!r} (target, scale)"
+                             f"{did_you_mean(field, ('target', 'scale'))}")
+        return _Where("criterion", (k, j, field), None)
+    if head in ("delta_mass", "delta_v"):
+        if len(rest) != 1:
+            raise deck_error(path, f"expected events.NAME.{head}" + ("[i]" if head == "delta_v" else ""))
+        return _Where("event", (k, head), _one_index(path, head_idx))
+    if head in _STATIC_EVENT_FIELDS:
+        raise deck_error(path, f"an event's {head} is static (it shapes the compiled program)")
+    if head_idx or len(rest) < 2:
+        raise deck_error(path, "expected events.NAME.SLOT.PARAMETER (or criteria[j].target, delta_v[i], delta_mass)")
+    if head not in event.inputs:
+        hint = (f"{where} gives inputs for {sorted(event.inputs)}" if head in SLOTS else
+                f"unknown slot or field {head!r} (slots: {list(SLOTS)})")
+        raise deck_error(path, hint + did_you_mean(head, list(event.inputs) or SLOTS))
+    params = event.inputs[head].params
+    key, idx = rest[1]
+    if key == "model":
+        raise deck_error(path, "a model selection is static (it shapes the compiled program)")
+    if key not in params:
+        raise deck_error(path, f"not given at {where}.{head} (given: {sorted(params)}; a study varies values the "
+                         f"deck gives){did_you_mean(key, params)}")
+    value = params[key]
+    if isinstance(value, str):
+        advice = (f"vary tables.{value}.values (or .breakpoints)" if value in spec.tables else "it is a name, not a number")
+        raise deck_error(path, f"is {value!r}: {advice}")
+    if isinstance(value, dict):
+        if len(rest) != 3 or idx or rest[2][0] not in ("values", "breakpoints"):
+            raise deck_error(path, f"is an inline table: expected {where}.{head}.{key}.values (or .breakpoints)")
+        return _Where("param", (k, head, key, rest[2][0]), _one_index(path, rest[2][1]))
+    if len(rest) != 2:
+        raise deck_error(path, f"{key} is a plain value; nothing below it")
+    return _Where("param", (k, head, key), _one_index(path, idx))
+
+
+def _raw(spec: MissionSpec, w: _Where):
+    """The deck's value (whole) at ``w``."""
+    if w.kind == "initial":
+        return spec.initial[w.keys[0]]
+    if w.kind == "table":
+        return spec.tables[w.keys[0]][w.keys[1]]
+    event = spec.events[w.keys[0]]
+    if w.kind == "criterion":
+        return getattr(event.criteria[w.keys[1]], w.keys[2])
+    if w.kind == "event":
+        return getattr(event, w.keys[1])
+    value = event.inputs[w.keys[1]].params[w.keys[2]]
+    return value[w.keys[3]] if len(w.keys) == 4 else value
+
+
+def _replace_raw(spec: MissionSpec, w: _Where, new) -> MissionSpec:
+    """``spec`` with the whole value at ``w`` replaced by ``new``."""
+    if w.kind == "initial":
+        return dataclasses.replace(spec, initial={**spec.initial, w.keys[0]: new})
+    if w.kind == "table":
+        name, field = w.keys
+        return dataclasses.replace(spec, tables={**spec.tables, name: {**spec.tables[name], field: new}})
+    k = w.keys[0]
+    event = spec.events[k]
+    if w.kind == "criterion":
+        criteria = list(event.criteria)
+        criteria[w.keys[1]] = dataclasses.replace(criteria[w.keys[1]], **{w.keys[2]: new})
+        event = dataclasses.replace(event, criteria=tuple(criteria))
+    elif w.kind == "event":
+        event = dataclasses.replace(event, **{w.keys[1]: new})
+    else:
+        slot, key = w.keys[1], w.keys[2]
+        inp = event.inputs[slot]
+        value = {**inp.params[key], w.keys[3]: new} if len(w.keys) == 4 else new
+        inputs = {**event.inputs, slot: dataclasses.replace(inp, params={**inp.params, key: value})}
+        event = dataclasses.replace(event, inputs=inputs)
+    events = list(spec.events)
+    events[k] = event
+    return dataclasses.replace(spec, events=tuple(events))
+
+
+def _as_array(path, raw) -> np.ndarray:
+    def numeric(x):
+        if isinstance(x, (list, tuple)):
+            return all(numeric(e) for e in x)
+        return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+    if not numeric(raw):
+        raise deck_error(path, f"is not numeric (got {raw!r})")
+    return np.asarray(raw, dtype=float)
+
+
+def deck_value(spec: MissionSpec, path: str) -> np.ndarray:
+    """The deck's value at ``path`` in deck units (float array; shape ``()`` for a scalar or one element)."""
+    w = _locate(spec, path)
+    arr = _as_array(path, _raw(spec, w))
+    if w.index is None:
+        return arr
+    if w.index >= arr.size:
+        raise deck_error(path, f"index {w.index} out of range (the value has {arr.size} elements)")
+    return arr.reshape(-1)[w.index].copy()
+
+
+def with_deck_value(spec: MissionSpec, path: str, value) -> MissionSpec:
+    """``spec`` with the value at ``path`` replaced by ``value`` (deck units; the shape of :func:`deck_value`)."""
+    w = _locate(spec, path)
+    raw = _raw(spec, w)
+    arr = _as_array(path, raw).copy()
+    value = np.asarray(value, dtype=float)
+    if w.index is not None:
+        if w.index >= arr.size:
+            raise deck_error(path, f"index {w.index} out of range (the value has {arr.size} elements)")
+        arr.reshape(-1)[w.index] = value
+    elif value.shape != arr.shape:
+        raise deck_error(path, f"expected a value of shape {arr.shape}, got {value.shape}")
+    else:
+        arr = value
+    new = arr.tolist()
+    return _replace_raw(spec, w, tuple(new) if isinstance(raw, tuple) else new)
+
+
+# --- resolution -------------------------------------------------------------------------------------
+
+
+class Resolution(eqx.Module):
+    """Deck paths resolved to the :class:`Program` leaves they feed; :meth:`apply` sets them.
+
+    ``linear``: per entry ``(leaf, positions, path, elements, coefficients)`` over the flattened program,
+    meaning ``leaf.flat[positions] += coefficients * (value - nominal).flat[elements]``. ``initial``: the
+    deck's ``[initial]`` values as ``(key, value)`` pairs, for re-deriving the initial state;
+    ``launch_positions``: ``(leaf, positions, components)`` of the launch-frame attitude references.
+    ``fed``: per path, the program leaves it feeds (key paths, for reading and reports)."""
+
+    paths: tuple = eqx.field(static=True)
+    nominal: tuple = eqx.field(static=True)  # per path: deck-unit nominal value as a nested tuple / float
+    shapes: tuple = eqx.field(static=True)
+    linear: tuple = eqx.field(static=True)
+    initial_paths: tuple = eqx.field(static=True)  # indices of the paths under initial.*
+    initial: tuple = eqx.field(static=True)
+    launch_positions: tuple = eqx.field(static=True)
+    fed: tuple = eqx.field(static=True)
+
+    def nominal_values(self) -> tuple:
+        """The deck's values, one float array per path."""
+        return tuple(np.asarray(v, dtype=float) for v in self.nominal)
+
+    def apply(self, program: Program, values: Sequence) -> Program:
+        """``program`` with the resolved inputs set to ``values`` (deck units, one per path, each of the
+        nominal's shape): the Program input processing builds from the deck with those values. Pure JAX."""
+        if len(values) != len(self.paths):
+            raise ValueError(f"Resolution.apply: {len(self.paths)} paths, {len(values)} values")
+        deltas = []
+        for path, shape, nominal, v in zip(self.paths, self.shapes, self.nominal_values(), values):
+            v = jnp.asarray(v, dtype=float)
+            if v.shape != shape:
+                raise ValueError(f"Resolution.apply: {path} needs shape {shape}, got {v.shape}")
+            deltas.append(jnp.reshape(v - nominal, -1))
+        leaves, treedef = jax.tree_util.tree_flatten(program)
+        leaves = list(leaves)
+        for leaf_index, positions, path_index, elements, coefficients in self.linear:
+            leaf = jnp.asarray(leaves[leaf_index])
+            change = jnp.asarray(coefficients) * deltas[path_index][np.asarray(elements)]
+            leaves[leaf_index] = leaf.reshape(-1).at[np.asarray(positions)].add(change).reshape(leaf.shape)
+        if not self.initial_paths:
+            return jax.tree_util.tree_unflatten(treedef, leaves)
+        nominal_initial = dict(self.initial)
+        varied_initial = dict(nominal_initial)
+        for i in self.initial_paths:
+            key = self.paths[i].split(".")[1].split("[")[0]
+            base = jnp.reshape(jnp.asarray(varied_initial[key], dtype=float), -1)
+            varied_initial[key] = jnp.reshape(base + _embed(self.paths[i], base.size, deltas[i]),
+                                              np.shape(nominal_initial[key]))
+        program_now = jax.tree_util.tree_unflatten(treedef, leaves)
+        if self.launch_positions:
+            earth = program_now.models.earth
+            dq = launch_frame_of(varied_initial, earth) - launch_frame_of(nominal_initial, earth)
+            for leaf_index, positions, components in self.launch_positions:
+                leaf = jnp.asarray(leaves[leaf_index])
+                leaves[leaf_index] = leaf.reshape(-1).at[np.asarray(positions)].add(
+                    dq[np.asarray(components)]).reshape(leaf.shape)
+            program_now = jax.tree_util.tree_unflatten(treedef, leaves)
+        models = program_now.models
+        y_varied = initial_state_of(varied_initial, models)
+        y_nominal = initial_state_of(nominal_initial, models)
+        y0 = jax.tree.map(lambda y, a, b: y + (a - b), program_now.y0, y_varied, y_nominal)
+        return eqx.tree_at(lambda p: p.y0, program_now, y0)
+
+
+def _embed(path, size, delta):
+    """``delta`` (of the path's element or whole value) as a change of the whole flat value of ``size``."""
+    m = re.search(r"\[(\d+)\]$", path)
+    if m is None:
+        return delta
+    return jnp.zeros(size).at[int(m.group(1))].set(delta[0])
+
+
+def _frozen(value):
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _leaves(spec):
+    """Flattened leaves (NumPy), their key paths and tree structure, and the program of ``spec``."""
+    program = build_mission(spec)
+    with_paths, treedef = jax.tree_util.tree_flatten_with_path(program)
+    return ([np.asarray(x) for _, x in with_paths], [jax.tree_util.keystr(kp) for kp, _ in with_paths], treedef,
+            program)
+
+
+def _probe_leaves(spec, path, value, v0):
+    """:func:`_leaves` of ``spec`` with ``value`` at ``path``; a refusal is restated under the path."""
+    try:
+        return _leaves(with_deck_value(spec, path, value.reshape(v0.shape)))
+    except InputError as err:
+        raise deck_error(path, f"cannot be varied: input processing refuses a value near the deck's ({err})") from None
+
+
+def _changes(path, base, probe, keys, base_treedef, probe_treedef):
+    """``{leaf index: (flat positions, base values, probe values)}`` of the leaves that differ."""
+    if probe_treedef != base_treedef or any(a.shape != b.shape for a, b in zip(base, probe)):
+        raise deck_error(path, "is static: changing it changes the structure of the compiled program")
+    out = {}
+    for i, (a, b) in enumerate(zip(base, probe)):
+        moved = np.flatnonzero(a.reshape(-1) != b.reshape(-1))
+        if moved.size:
+            if a.dtype.kind not in "fc":
+                raise deck_error(path, f"feeds {keys[i]}, an integer or boolean field: it cannot be varied continuously")
+            out[i] = (moved, a.reshape(-1)[moved], b.reshape(-1)[moved])
+    return out
+
+
+def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = None) -> Resolution:
+    """Resolve deck ``paths`` to the leaves of ``build_mission(spec)`` they feed (see the module docstring).
+
+    Raises :class:`InputError` naming the path for a path that does not exist, is not given in the deck,
+    is static, feeds an integer field, or feeds the program nonlinearly (outside the initial conditions).
+    ``program``, if given, must have the structure of ``build_mission(spec)`` (it is the one ``apply`` will
+    be used on)."""
+    paths = tuple(paths)
+    for i, p in enumerate(paths):
+        if p in paths[:i]:
+            raise deck_error(p, "given twice")
+    nominal = [deck_value(spec, p) for p in paths]
+    base, keys, treedef, base_program = _leaves(spec)
+    if program is not None and jax.tree_util.tree_structure(program) != treedef:
+        raise ValueError("resolve: the program given does not have the structure of build_mission(spec)")
+    y0_leaves = {i for i, k in enumerate(keys) if k.startswith(".y0")}
+    linear, launch, initial_paths, fed = [], [], [], []
+    for i, (path, v0) in enumerate(zip(paths, nominal)):
+        if path.startswith("initial."):
+            flat0 = v0.reshape(-1)
+            steps = np.where(flat0 != 0.0, np.abs(flat0), 1.0) * _INITIAL_STEP
+            initial_paths.append(i)
+            launch_i = _probe_initial(spec, path, v0, steps, base, keys, treedef, y0_leaves, base_program.models.earth)
+            launch.extend(launch_i)
+            fed.append(tuple(sorted({".y0"} | {keys[j] for j, _, _ in launch_i})))
+            continue
+        entries = _probe_linear(spec, path, v0, base, keys, treedef)
+        linear.extend((leaf, pos, i, elem, coef) for leaf, pos, elem, coef in entries)
+        fed.append(tuple(sorted({keys[leaf] for leaf, _, _, _ in entries})))
+        if not entries:
+            raise deck_error(path, "feeds nothing in the program (the value is overridden before it is used)")
+    return Resolution(
+        paths=paths, nominal=tuple(_frozen(v.tolist()) for v in nominal), shapes=tuple(v.shape for v in nominal),
+        linear=tuple(linear), initial_paths=tuple(initial_paths),
+        initial=tuple((k, _frozen(v)) for k, v in spec.initial.items()), launch_positions=tuple(launch),
+        fed=tuple(fed))
+
+
+def _probe_linear(spec, path, v0, base, keys, treedef):
+    """Entries ``(leaf, positions, elements, coefficients)`` of a path that feeds the program linearly. Each
+    element is nudged alone by the largest of :data:`_STEPS` (relative) that input processing accepts, which
+    gives its coefficients to ~1e-15; a nudge of all elements together by half as much checks linearity and
+    superposition."""
+    flat0 = v0.reshape(-1)
+    scale = np.where(flat0 != 0.0, np.abs(flat0), 1.0)
+    per_leaf, moved = {}, np.zeros_like(flat0)
+    for e in range(flat0.size):
+        for step in [sign * s * scale[e] for s in _STEPS for sign in (1.0, -1.0)]:
+            value = flat0.copy()
+            value[e] += step
+            try:
+                probe, _, probe_treedef, _ = _leaves(with_deck_value(spec, path, value.reshape(v0.shape)))
+                break
+            except InputError as err:
+                refusal = err
+        else:
+            raise deck_error(path, "cannot be varied: input processing refuses every nearby value (relative "
+                             f"changes of ±{_STEPS[-1]:.2g} and more), e.g. {refusal.problem or refusal}") from None
+        moved[e] = value[e] - flat0[e]
+        for leaf, (pos, a, b) in _changes(path, base, probe, keys, treedef, probe_treedef).items():
+            entry = per_leaf.setdefault(leaf, ([], [], []))
+            entry[0].extend(pos.tolist())
+            entry[1].extend([e] * pos.size)
+            entry[2].extend(((b - a) / moved[e]).tolist())
+    half = flat0 + 0.5 * moved
+    probe, _, probe_treedef, _ = _probe_leaves(spec, path, half, v0)
+    changed = _changes(path, base, probe, keys, treedef, probe_treedef)
+    for leaf in set(changed) | set(per_leaf):
+        a = base[leaf].reshape(-1)
+        predicted = a.copy()
+        if leaf in per_leaf:
+            pos, elem, coef = (np.asarray(x) for x in per_leaf[leaf])
+            np.add.at(predicted, pos, coef * (half - flat0)[elem])
+        actual = probe[leaf].reshape(-1)
+        tolerance = 1e-9 * np.abs(predicted - a) + 16 * np.finfo(float).eps * np.maximum(np.abs(a), np.abs(actual))
+        if np.any(np.abs(actual - predicted) > tolerance):
+            raise deck_error(path, f"feeds {keys[leaf]} nonlinearly: a study can vary only inputs the program uses "
+                             "linearly (or the initial conditions)")
+    return [(leaf, tuple(pos), tuple(elem), tuple(coef)) for leaf, (pos, elem, coef) in sorted(per_leaf.items())]
+
+
+def _probe_initial(spec, path, v0, steps, base, keys, treedef, y0_leaves, earth):
+    """An initial condition feeds the initial state (re-derived by ``apply``) and, for the launch site, the
+    launch-frame attitude references: their positions ``(leaf, positions, quaternion components)``."""
+    key = path.split(".")[1].split("[")[0]
+    flat0 = v0.reshape(-1)
+    value = flat0 + steps
+    probe, _, probe_treedef, _ = _probe_leaves(spec, path, value, v0)
+    probe_spec = with_deck_value(spec, path, value.reshape(v0.shape))
+    changed = {leaf: c for leaf, c in _changes(path, base, probe, keys, treedef, probe_treedef).items()
+               if leaf not in y0_leaves}
+    if not changed:
+        return []
+    if key not in _LAUNCH_KEYS:
+        raise deck_error(path, f"feeds {keys[min(changed)]} besides the initial state: not supported")
+    q_probe = np.asarray(launch_frame_of(probe_spec.initial, earth))
+    out = []
+    for leaf, (pos, _, _) in sorted(changed.items()):
+        if base[leaf].shape[-1:] != (4,):
+            raise deck_error(path, f"feeds {keys[leaf]}, which is not a launch-frame attitude reference: not supported")
+        whole = (np.unique(pos // 4)[:, None] * 4 + np.arange(4)).reshape(-1)  # every component of a moved quaternion
+        components = whole % 4
+        if np.max(np.abs(probe[leaf].reshape(-1)[whole] - q_probe[components])) > 4 * np.finfo(float).eps:
+            raise deck_error(path, f"feeds {keys[leaf]}, which is not a launch-frame attitude reference: not supported")
+        out.append((leaf, tuple(whole.tolist()), tuple(components.tolist())))
+    return out

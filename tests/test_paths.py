@@ -1,0 +1,133 @@
+"""The deck-path resolver (DESIGN 7 "Addressing"): a path names a deck input; :func:`resolve` finds every
+Program leaf it feeds, and ``Resolution.apply`` sets them so that the Program equals what input processing
+builds from the deck with the new values — checked here against ``build_mission`` of the edited deck."""
+
+from importlib import resources
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from flightsim_jax._checks import InputError
+from flightsim_jax.mission.build import build_mission
+from flightsim_jax.mission.deck import load_deck
+from flightsim_jax.studies.paths import deck_value, resolve, with_deck_value
+
+PATHS = (
+    "events.E1.propulsion.thrust_vac",  # first event: models and table row 0
+    "events.E4.propulsion.isp_vac",  # a later event's row
+    "events.E1.guidance.pitch_deg",  # degrees
+    "events.E1.mass.dry_masses[2]",  # one element; also the liftoff mass in y0.m
+    "events.E7.criteria[0].target",
+    "events[2].guidance.target_radius",  # event by index (E3)
+    "tables.cd_launch.values",  # a whole array, through a named table
+    "initial.latitude_deg",  # the initial state and the launch-frame attitude references
+    "initial.euler_deg[1]",
+)
+
+
+@pytest.fixture(scope="module")
+def deck():
+    spec = load_deck(resources.files("flightsim_jax") / "missions/four_stage.toml")
+    return spec, build_mission(spec), resolve(spec, PATHS)
+
+
+def _perturbed(resolution, seed, size=0.01):
+    rng = np.random.default_rng(seed)
+    return [v * (1 + size * rng.standard_normal(v.shape)) for v in resolution.nominal_values()]
+
+
+def _worst_gap(p, q):
+    """Largest leaf difference relative to the leaf's magnitude; non-float leaves must be equal."""
+    worst = 0.0
+    for a, b in zip(jax.tree.leaves(p), jax.tree.leaves(q)):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.shape == b.shape
+        if a.dtype.kind != "f":
+            assert np.array_equal(a, b)
+        elif a.size:
+            worst = max(worst, float(np.max(np.abs(a - b)) / max(np.max(np.abs(a)), 1e-300)))
+    return worst
+
+
+def test_nominal_values_leave_the_program_bit_for_bit(deck):
+    spec, program, res = deck
+    assert [float(np.sum(v)) for v in res.nominal_values()] == [float(np.sum(deck_value(spec, p))) for p in PATHS]
+    same = res.apply(program, res.nominal_values())
+    assert all(bool(jnp.all(a == b)) for a, b in zip(jax.tree.leaves(program), jax.tree.leaves(same)))
+
+
+def test_every_leaf_a_path_feeds_is_found(deck):
+    _, _, res = deck
+    fed = dict(zip(res.paths, res.fed))
+    assert fed["events.E1.propulsion.thrust_vac"] == (".models.propulsion.candidates[0].thrust_vac",
+                                                      ".table.propulsion.candidates[0].thrust_vac")
+    assert fed["events.E4.propulsion.isp_vac"] == (".table.propulsion.candidates[0].isp_vac",)
+    assert ".y0.m" in fed["events.E1.mass.dry_masses[2]"]
+    assert fed["events.E7.criteria[0].target"] == (".criterion_target",)
+    assert any("q_eci_ref" in k for k in fed["initial.latitude_deg"])
+    assert fed["initial.euler_deg[1]"] == (".y0",)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_apply_equals_input_processing_of_the_edited_deck(deck, seed):
+    spec, program, res = deck
+    values = _perturbed(res, seed)
+    edited = spec
+    for path, value in zip(PATHS, values):
+        edited = with_deck_value(edited, path, value)
+    expected = build_mission(edited)
+    # measured 1.4e-14 (y0.w: the Earth-rate part of the body rates, re-derived as nominal + difference)
+    assert _worst_gap(expected, jax.jit(res.apply)(program, values)) < 4e-14
+
+
+def test_apply_under_vmap_equals_a_loop(deck):
+    _, program, res = deck
+    batch = [_perturbed(res, s) for s in (2, 3, 4)]
+    stacked = [jnp.stack([b[i] for b in batch]) for i in range(len(PATHS))]
+    batched = jax.vmap(res.apply, in_axes=(None, 0))(program, stacked)
+    for j, values in enumerate(batch):
+        one = res.apply(program, values)
+        assert _worst_gap(one, jax.tree.map(lambda x: x[j], batched)) < 4e-16
+
+
+def test_apply_differentiates(deck):
+    _, program, res = deck
+    values = res.nominal_values()
+
+    def pitch_and_mass(v):
+        p = res.apply(program, list(v))
+        return p.models.guidance.candidates[0].pitch, p.y0.m
+
+    jac = jax.jacfwd(pitch_and_mass)(tuple(jnp.asarray(v) for v in values))
+    i_pitch, i_dry = PATHS.index("events.E1.guidance.pitch_deg"), PATHS.index("events.E1.mass.dry_masses[2]")
+    assert jac[0][i_pitch] == pytest.approx(np.pi / 180, rel=1e-14)
+    assert jac[1][i_dry] == pytest.approx(1.0, rel=1e-14)  # liftoff mass = sum of the stack
+    assert jac[0][i_dry] == 0.0
+
+
+@pytest.mark.parametrize("path, message", [
+    ("events.E44.propulsion.thrust_vac", "no event 'E44'.*did you mean 'E4'"),
+    ("event.E4.propulsion.thrust_vac", "unknown root 'event'.*did you mean 'events'"),
+    ("solver.rtol", "static"),
+    ("output.dt", "static"),
+    ("initial.t0", "not given in \\[initial\\]"),
+    ("initial.lattitude_deg", "not given in \\[initial\\].*did you mean 'latitude_deg'"),
+    ("events.E4.propulsion.thrust", "not given at events\\[3\\] \\(E4\\).propulsion.*did you mean 'thrust_vac'"),
+    ("events.E4.propulsion.model", "model selection is static"),
+    ("events.E1.aerodynamics.cd", "vary tables.cd_launch.values"),
+    ("events.E1.guidance.q_eci_ref", "is 'launch'"),
+    ("events.E1.mass.stage", "refuses every nearby value.*expected an integer"),
+    ("events.E7.criteria[0].quantity", "static"),
+    ("events.E7.criteria[3].target", "has 2 criteria"),
+    ("events.E1.mass.dry_masses[9]", "index 9 out of range"),
+    ("tables.cd_launch.value", "did you mean 'values'"),
+    ("events.E2.class", "static"),
+    ("events.E2.guidance.pitch", "not given"),
+])
+def test_bad_paths_are_refused_naming_the_path(deck, path, message):
+    spec, _, _ = deck
+    with pytest.raises(InputError, match=message) as err:
+        resolve(spec, [path])
+    assert str(err.value).startswith(path)
