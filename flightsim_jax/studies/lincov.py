@@ -1,0 +1,170 @@
+"""Linear covariance analysis (DESIGN 7, "LinCov"): the covariance of the deck's normal dispersions carried
+to every event's time, t⁻/t⁺ state and summary quantities, and to the final orbit, by the Jacobian of the flow
+map through the events.
+
+The Jacobian is ``jacfwd`` of the whole mission (``diffrax.ForwardMode``) with respect to the dispersed deck
+inputs, resolved to Program leaves by :mod:`flightsim_jax.studies.paths`. An event's time is root-found, and
+differentiating the root gives its sensitivity ``dt_e/dx = -(∂g/∂x) / (dg/dt)``; the state after the event then
+carries the saltation term ``(f⁻ - f⁺) dt_e/dx`` (the vector fields before and after the event differ where a
+burn starts or stops) without any special code, because the next phase starts from the differentiated event
+state at the differentiated time. Linear propagation assumes that each sample fires the same events in the same
+order as the nominal: a dispersion that moves a sample across a sequencing decision (a secondary event
+superseded or not, a roving event that fires or not) is outside what it can represent; those outputs are
+flagged by :func:`LinCov.table` when their nominal event did not fire.
+
+Reference: Geller, "Linear covariance techniques for orbital rendezvous analysis and autonomous onboard mission
+planning", J. Guidance, Control, and Dynamics 29(6), 2006 (event-triggered LinCov with the saltation term).
+"""
+
+import dataclasses
+from collections.abc import Sequence
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..executive.program import Program
+from ..executive.trajectory import SUMMARY, MissionResult, run_mission
+from ..mission.spec import MissionSpec
+from .paths import Resolution, resolve
+
+STATE_PARTS = (("r", 3), ("v", 3), ("m", 1))
+"""The parts of the state reported at each event's t⁻ and t⁺: ECI position [m], velocity [m/s], mass [kg]."""
+
+
+def output_names(event_names: Sequence[str], quantities: Sequence[str] = SUMMARY) -> tuple:
+    """Names of :func:`mission_outputs`, in order: per event ``E.time``, then for ``side`` in (minus, plus)
+    ``E.side.r[i]``, ``E.side.v[i]``, ``E.side.m`` and ``E.side.<quantity>``; then ``final.<quantity>``."""
+    names = []
+    for e in event_names:
+        names.append(f"{e}.time")
+        for side in ("minus", "plus"):
+            for part, n in STATE_PARTS:
+                names.extend([f"{e}.{side}.{part}[{i}]" for i in range(n)] if n > 1 else [f"{e}.{side}.{part}"])
+            names.extend(f"{e}.{side}.{q}" for q in quantities)
+    names.extend(f"final.{q}" for q in quantities)
+    return tuple(names)
+
+
+def mission_outputs(program: Program, result: MissionResult, quantities: Sequence[str] = SUMMARY) -> jax.Array:
+    """The outputs named by :func:`output_names` of one mission, as one vector: an event's values come from the
+    log slot it fired in (NaN if it did not fire); ``final`` is t⁺ of the last event that fired."""
+    log = result.log
+    n = len(program.layout.event_names)
+    values = []
+    for k in range(n):
+        in_slot = log.index == k
+        fired = jnp.any(in_slot)
+        slot = jnp.argmax(in_slot)
+
+        def at(x, fired=fired, slot=slot):
+            return jnp.where(fired, x[slot], jnp.nan)
+
+        values.append(jnp.where(fired, result.event_time[k], jnp.nan)[None])
+        for side, state, summary in (("minus", log.minus, log.summary_minus), ("plus", log.plus, log.summary_plus)):
+            for part, _ in STATE_PARTS:
+                values.append(jnp.reshape(at(getattr(state, part)), -1))
+            values.append(jnp.stack([at(summary[q]) for q in quantities]))
+    last = jnp.maximum(jnp.sum(log.index >= 0) - 1, 0)
+    values.append(jnp.stack([log.summary_plus[q][last] for q in quantities]))
+    return jnp.concatenate(values)
+
+
+@dataclasses.dataclass(frozen=True)
+class LinCov:
+    """The linear covariance of a mission's outputs.
+
+    ``paths`` and ``input_names`` (one per flat element) name the inputs, ``input_nominal`` their deck values
+    and ``input_cov`` their covariance (deck units); ``names`` and ``nominal`` the outputs
+    (:func:`output_names`); ``jacobian`` is d outputs / d inputs and ``cov = J Σ Jᵀ``."""
+
+    paths: tuple
+    input_names: tuple
+    input_nominal: np.ndarray
+    input_cov: np.ndarray
+    names: tuple
+    nominal: np.ndarray
+    jacobian: np.ndarray
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self.jacobian @ self.input_cov @ self.jacobian.T
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no output {name!r} (outputs are named like {self.names[0]!r}, "
+                           f"'E5.plus.periapsis_altitude', 'final.eccentricity')") from None
+
+    def sigma(self, name: str) -> float:
+        """1σ of output ``name`` [its units]."""
+        i = self.index(name)
+        return float(np.sqrt(self.jacobian[i] @ self.input_cov @ self.jacobian[i]))
+
+    def covariance(self, names: Sequence[str]) -> np.ndarray:
+        """Covariance of the outputs ``names`` (e.g. an event's t⁺ position and velocity)."""
+        rows = self.jacobian[[self.index(n) for n in names]]
+        return rows @ self.input_cov @ rows.T
+
+    def table(self, names: Sequence[str]) -> str:
+        """Nominal and 1σ of ``names``, with the input contributing most to each."""
+        lines = [f"{'output':<36} {'nominal':>16} {'1 sigma':>14}  largest contributor"]
+        for name in names:
+            i = self.index(name)
+            share = self.jacobian[i] * np.sqrt(np.diag(self.input_cov))
+            top = int(np.nanargmax(np.abs(share))) if np.any(np.isfinite(share)) else 0
+            note = "" if np.isfinite(self.nominal[i]) else "  (event did not fire at the nominal)"
+            lines.append(f"{name:<36} {self.nominal[i]:>16.6g} {self.sigma(name):>14.6g}  {self.input_names[top]}{note}")
+        return "\n".join(lines)
+
+
+def input_names(resolution: Resolution) -> tuple:
+    """One name per flat input element: the path, with ``[i]`` for the elements of an array value."""
+    out = []
+    for path, shape in zip(resolution.paths, resolution.shapes):
+        size = int(np.prod(shape))
+        out.extend([path] if shape == () else [f"{path}[{i}]" for i in range(size)])
+    return tuple(out)
+
+
+def flow_jacobian(program: Program, resolution: Resolution, quantities: Sequence[str] = SUMMARY):
+    """``(nominal outputs, d outputs / d inputs)`` at the deck's values, in one compiled forward-mode call
+    (inputs flattened in the order of :func:`input_names`)."""
+    shapes = resolution.shapes
+    sizes = [int(np.prod(s)) for s in shapes]
+    x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
+
+    def outputs(x):
+        values, start = [], 0
+        for shape, size in zip(shapes, sizes):
+            values.append(jnp.reshape(x[start:start + size], shape))
+            start += size
+        p = resolution.apply(program, values)
+        y = mission_outputs(p, run_mission(p, adjoint=diffrax.ForwardMode()), quantities)
+        return y, y
+
+    jac, nominal = jax.jit(jax.jacfwd(outputs, has_aux=True))(jnp.asarray(x0))
+    return np.asarray(nominal), np.asarray(jac)
+
+
+def lincov(spec: MissionSpec, paths: Sequence[str], input_cov, *, quantities: Sequence[str] = SUMMARY,
+           resolution: Resolution | None = None, program: Program | None = None) -> LinCov:
+    """Linear covariance of the mission ``spec`` for inputs ``paths`` (deck paths) with covariance ``input_cov``
+    over their flattened elements, in deck units: a matrix, or a vector of 1σ for independent inputs."""
+    from ..mission.build import build_mission
+
+    resolution = resolution if resolution is not None else resolve(spec, paths)
+    program = program if program is not None else build_mission(spec)
+    names = input_names(resolution)
+    cov = np.asarray(input_cov, dtype=float)
+    cov = np.diag(cov**2) if cov.ndim == 1 else cov
+    if cov.shape != (len(names), len(names)):
+        raise ValueError(f"lincov: input_cov must be ({len(names)}, {len(names)}) or ({len(names)},) for inputs "
+                         f"{list(names)}; got shape {np.shape(input_cov)}")
+    if not np.allclose(cov, cov.T) or np.min(np.linalg.eigvalsh(cov)) < -1e-12 * np.max(np.abs(cov)):
+        raise ValueError("lincov: input_cov must be symmetric positive semi-definite")
+    nominal, jac = flow_jacobian(program, resolution, quantities)
+    x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
+    return LinCov(resolution.paths, names, x0, cov, output_names(program.layout.event_names, quantities), nominal, jac)
