@@ -41,10 +41,7 @@ import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
 
-try:  # the lead's resolver (DESIGN 7, "Addressing"); the stop-gap until it is merged
-    from .paths import Resolution, deck_value, resolve
-except ImportError:  # pragma: no cover - removed once studies/paths.py lands
-    from ._paths_stopgap import Resolution, deck_value, resolve
+from .paths import Resolution, deck_value, resolve
 
 MODES = ("offset", "scale", "value")
 
