@@ -327,8 +327,8 @@ def test_bad_dispersion_refused_at_parse(text, field, phrase, no_compile):
 
 PATH_ERRORS = [  # (dispersion, a phrase the message must hold besides the path)
     (D.Normal("events.E9.propulsion.thrust_vac", sigma=1.0), "no event 'E9'"),
-    (D.Normal("events.E2.propulsion.exit_area", sigma=1.0), "not given at event E2"),
-    (D.Normal("events.E1.aerodynamics.cd", sigma=1.0), "disperse tables.cd_launch.values"),
+    (D.Normal("events.E2.propulsion.exit_area", sigma=1.0), "not given at events[1] (E2).propulsion"),
+    (D.Normal("events.E1.aerodynamics.cd", sigma=1.0), "vary tables.cd_launch.values"),
     (D.Normal("solver.rtol", sigma=1.0), "static"),
     (D.Normal("events.E2.mass.stage", sigma=1.0), "integer"),
     (D.Normal("tables.nope.values", sigma=1.0), "no table 'nope'"),
