@@ -450,11 +450,13 @@ def sample_values(dset: DispersionSet, seed, index) -> tuple:
 
 @eqx.filter_jit
 def _draw(dset, seed, indices):
-    return jax.vmap(lambda i: sample_values(dset, seed, i))(indices)
+    return jax.lax.map(lambda i: sample_values(dset, seed, i), indices)
 
 
 def draw(dset: DispersionSet, seed, indices) -> tuple:
     """The dispersed values of samples ``indices`` (int array): one array per path, leading axis the samples.
-    Jitted (seed and indices are traced: no recompile per seed); a sample's values are the same alone or in any
-    batch."""
+    Jitted (seed and indices are traced: no recompile per seed). Samples are drawn one at a time (``lax.map``, not
+    ``vmap``): XLA's batched matrix product gives last-bit differences between batch sizes (measured: the
+    Gauss-Markov profile ``L z`` for a batch of 4 against 12), so a sample's values are the same alone or in any
+    batch only when each is drawn by the same unbatched code."""
     return _draw(dset, jnp.asarray(seed, dtype=jnp.int64), jnp.asarray(indices, dtype=jnp.int64))

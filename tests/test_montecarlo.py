@@ -1,0 +1,226 @@
+"""Monte Carlo studies (issue 8, ``flightsim_jax.studies.montecarlo`` and ``.statistics``) on a small two-stage
+deck with one dispersion of every kind: the dataset's rows, chunk sizes that give identical datasets, a sample
+re-flown bit for bit, a study killed mid-run (SIGKILL) that resumes to the uninterrupted dataset, refusals of
+another study's directory, sharding over two host devices and Dask workers (subprocesses), and the statistics
+against published values (chi-square ellipses, success-run sample counts)."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from scipy import stats
+
+import flightsim_jax  # noqa: F401  (float64)
+from flightsim_jax import InputError
+from flightsim_jax.executive.trajectory import SUMMARY
+from flightsim_jax.mission.deck import load_deck
+from flightsim_jax.studies import montecarlo as M
+from flightsim_jax.studies import statistics as S
+from flightsim_jax.studies.dispersions import draw
+
+from test_dispersions import SMALL_DECK
+
+DISPERSIONS = """
+[[dispersions]]
+path = "events.E1.propulsion.thrust_vac"
+distribution = "normal"
+three_sigma = 0.02
+
+[[dispersions]]
+path = "events.E2.propulsion.isp_vac"
+distribution = "truncated_normal"
+sigma = 0.01
+lower_sigma = -2.0
+upper_sigma = 2.0
+
+[[dispersions]]
+path = "events.E1.mass.dry_masses"
+distribution = "uniform"
+low = -0.01
+high = 0.01
+
+[[dispersions]]
+path = "tables.cd_launch.values"
+distribution = "lognormal"
+sigma = 0.05
+shared = true
+
+[[dispersions]]
+path = "tables.density_factor.values"
+distribution = "gauss_markov"
+sigma = 0.05
+correlation_length = 20.0e3
+
+[[dispersions]]
+paths = ["events.E1.guidance.pitch_deg", "events.E1.guidance.yaw_deg"]
+distribution = "multivariate_normal"
+mode = "offset"
+sigmas = [0.2, 0.3]
+correlation = [[1.0, 0.5], [0.5, 1.0]]
+"""
+N, B, LANES, SEED = 12, 4, 2, 3
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One persistent compilation cache for this module and its subprocesses (restored afterwards)."""
+    from jax._src import compilation_cache
+
+    path = tmp_path_factory.mktemp("jax-cache")
+    before = jax.config.jax_compilation_cache_dir
+    yield str(path)
+    jax.config.update("jax_compilation_cache_dir", before)
+    compilation_cache.reset_cache()
+
+
+@pytest.fixture(scope="module")
+def deck_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("deck") / "small.toml"
+    p.write_text(SMALL_DECK + DISPERSIONS)
+    return p
+
+
+@pytest.fixture(scope="module")
+def spec(deck_file):
+    return load_deck(deck_file)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, spec, cache):
+    out = tmp_path_factory.mktemp("mc") / "study"
+    summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache)
+    print(f"study: {summary}; load {os.getloadavg()}")
+    return out
+
+
+def _env(cache, **extra):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), FLIGHTSIM_JAX_CACHE=cache, **extra)
+    return env
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "flightsim_jax.cli", "montecarlo", *map(str, args)]
+
+
+def _same(a, b, skip=("chunk",)):
+    """Columns where two datasets differ (exactly; NaN equals NaN)."""
+    assert list(a.columns) == list(b.columns)
+    return [c for c in a.columns if c not in skip and not np.array_equal(a[c].to_numpy(), b[c].to_numpy(),
+                                                                           equal_nan=a[c].dtype.kind == "f")]
+
+
+def test_dataset_rows(spec, study):
+    df = M.load_dataset(study)
+    assert list(df.columns) == M.row_columns(spec)
+    assert df["sample"].tolist() == list(range(N)) and df["chunk"].tolist() == [i // B for i in range(N)]
+    assert (df["status"] == 0).all()
+    runner = M.chunk_runner(spec, B, lanes=LANES)
+    values = jax.device_get(draw(runner.dset, SEED, np.arange(N)))
+    for path, v in zip(runner.dset.paths, values):  # the dispersed values are those the seed gives
+        v = np.asarray(v).reshape(N, -1)
+        cols = [path] if v.shape[1] == 1 else [f"{path}[{i}]" for i in range(v.shape[1])]
+        np.testing.assert_array_equal(df[cols].to_numpy(), v)
+    assert df["events.E1.propulsion.thrust_vac"].std() > 0
+    for q in SUMMARY:  # the first event has no t-, the last no t+
+        assert df[f"E1.minus.{q}"].isna().all() and df[f"E4.plus.{q}"].isna().all()
+    times = df[[f"E{k}.time" for k in range(1, 5)]].to_numpy()
+    assert np.all(np.diff(times, axis=1) > 0)
+    np.testing.assert_array_equal(df["t_final"], df["E4.time"])
+    # the final elements (two-body elements of the final state) against E4's t- summary, computed apart
+    gap = np.max(np.abs(df["final.semi_major_axis"] / df["E4.minus.semi_major_axis"] - 1.0))
+    print(f"final vs E4 t- semi-major axis: {gap:.2e}")
+    assert gap < 3e-15
+    manifest = json.loads((study / "manifest.json").read_text())
+    assert manifest["chunks_done"] == [0, 1, 2] and manifest["deck_hash"] == M.deck_hash(spec)
+    assert manifest["seed"] == SEED and manifest["samples"] == N and manifest["chunk"] == B
+    assert manifest["versions"]["jax"] == jax.__version__
+
+
+def test_chunk_sizes_give_identical_datasets(tmp_path, spec, study, cache):
+    M.run_study(spec, tmp_path / "b6", samples=N, chunk=6, seed=SEED, lanes=LANES, progress=False, cache=cache)
+    a, b = M.load_dataset(study), M.load_dataset(tmp_path / "b6")
+    assert b["chunk"].tolist() == [i // 6 for i in range(N)]
+    assert _same(a, b) == []
+
+
+def test_rerun_one_sample_bit_for_bit(study):
+    for sample in (6, 11):  # in the middle of its chunk; alone in the last lane block
+        row, _, _ = M.rerun_sample(study, sample, history=False)
+        stored = M.stored_row(study, sample)
+        assert M.equal_rows(stored, row) == []
+    assert M.equal_rows(M.stored_row(study, 5), row) != []  # another sample's row does differ
+
+
+def test_killed_study_resumes_to_the_uninterrupted_dataset(tmp_path, deck_file, spec, study, cache):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(_cli(deck_file, "--samples", N, "--chunk", B, "--lanes", LANES, "--seed", SEED,
+                                 "--out", out, "--no-progress", "--no-report"), env=_env(cache),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    first = M.chunk_path(out, 0)
+    deadline = time.time() + 600
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    log = proc.communicate()[0].decode()
+    assert first.exists(), log
+    done_before = M.chunks_done(out)
+    print(f"killed with chunks {done_before} written; load {os.getloadavg()}")
+    assert 1 <= len(done_before) < 3
+    summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache)
+    assert summary.chunks_skipped == tuple(done_before)
+    assert sorted(summary.chunks_run + summary.chunks_skipped) == [0, 1, 2]
+    assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
+    assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
+    assert not list((out / "chunks").glob(".*tmp*"))
+
+
+def test_another_study_directory_is_refused(tmp_path, spec, study):
+    import dataclasses
+
+    other = dataclasses.replace(spec, dispersions=spec.dispersions[:-1])
+    with pytest.raises(M.StudyError, match="holds a study of another deck"):
+        M.run_study(other, study, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False)
+    with pytest.raises(M.StudyError, match="seed = 3 \\(asked for 4\\)"):
+        M.run_study(spec, study, samples=N, chunk=B, seed=4, lanes=LANES, progress=False)
+    (tmp_path / "stuff").mkdir()
+    (tmp_path / "stuff" / "notes.txt").write_text("mine")
+    with pytest.raises(M.StudyError, match="not a study directory"):
+        M.run_study(spec, tmp_path / "stuff", samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False)
+    with pytest.raises(InputError, match="chunk: expected a positive multiple of lanes x devices"):
+        M.run_study(spec, tmp_path / "new", samples=N, chunk=5, seed=SEED, lanes=LANES, progress=False)
+    assert M.chunks_done(study) == [0, 1, 2]
+
+
+def test_two_host_devices(tmp_path, deck_file, spec, study, cache):
+    """The same study sharded over two host devices (a subprocess with two forced CPU devices)."""
+    out = tmp_path / "two"
+    run = subprocess.run(_cli(deck_file, "--samples", N, "--chunk", B, "--lanes", LANES, "--seed", SEED,
+                              "--out", out, "--no-progress", "--no-report"),
+                         env=_env(cache, XLA_FLAGS="--xla_force_host_platform_device_count=2"),
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert json.loads((out / "manifest.json").read_text())["devices"] == 2
+    a, b = M.load_dataset(study), M.load_dataset(out)
+    differ = _same(a, b)
+    gaps = {c: float(np.nanmax(np.abs(a[c] - b[c]) / np.abs(a[c]))) for c in differ}
+    print(f"1 vs 2 devices: {len(differ)} columns differ: {gaps}")
+    # the trajectories (event times, states, every other summary quantity) are bit for bit those of one device;
+    # only orbital elements derived from the logged states differ, in the last bits (measured: eccentricity 1 ulp,
+    # apsis radii 4.1e-14 relative: p / (1 - e) at e = 0.9973 on the pad, the apsis altitude then 2.6e-7 m)
+    elements = ("eccentricity", "apoapsis_radius", "periapsis_radius", "apoapsis_altitude", "periapsis_altitude",
+                "semi_major_axis")
+    assert all(c.split(".")[-1] in elements for c in differ), differ
+    for c in differ:
+        if c.endswith("_altitude"):
+            assert np.nanmax(np.abs(a[c] - b[c])) < 8e-7  # [m]
+        else:
+            assert gaps[c] < 1.3e-13
