@@ -352,3 +352,50 @@ def test_dispersed_twice_and_shape_refused(spec, no_compile):
                                               sigmas=(1.0, 1.0), correlation=((1.0, 0.0), (0.0, 1.0)))])
     with pytest.raises(InputError, match=r"dispersions\[0\]\.path: a gauss_markov profile"):
         D.prepare(spec, [D.GaussMarkovProfile("events.E1.mass.dry_masses", sigma=0.1, correlation_length=1.0)])
+
+
+def test_bundled_deck_dispersions_are_issue_7s_population():
+    """The bundled deck's [[dispersions]] disperse what ``analysis.disperse_population`` does, by the same
+    3-sigma amounts: for any factors, the deck values they give produce the Program disperse_population gives."""
+    from importlib import resources
+
+    from flightsim_jax.analysis import POPULATION_3SIGMA, PopulationFactors, disperse_population
+    from flightsim_jax.mission.deck import load_deck
+
+    spec = load_deck(resources.files("flightsim_jax").joinpath("missions/four_stage.toml"))
+    program = build_mission(spec)  # flightsim run's path: the dispersions are ignored
+    dset = D.prepare(spec, program=program)
+    sigma = {d.path: d.sigma for d in spec.dispersions}
+    stage_events = ("E1", "E3", "E4", "E6")
+    for s, e in enumerate(stage_events):
+        assert sigma[f"events.{e}.propulsion.thrust_vac"] == pytest.approx(POPULATION_3SIGMA["thrust"] / 3, rel=1e-15)
+        assert sigma[f"events.{e}.propulsion.isp_vac"] == pytest.approx(POPULATION_3SIGMA["isp"] / 3, rel=1e-15)
+    for path, key in (("events.E1.mass.dry_masses", "dry_mass"), ("events.E1.mass.propellant_masses", "propellant"),
+                      ("tables.cd_launch.values", "cd"), ("events.E1.atmosphere.density_scale", "density")):
+        assert sigma[path] == pytest.approx(POPULATION_3SIGMA[key] / 3, rel=1e-15)
+    assert all(d.mode == "scale" and isinstance(d, D.Normal) for d in spec.dispersions)
+    assert [d.path for d in spec.dispersions if d.shared] == ["tables.cd_launch.values"]
+    rng = np.random.default_rng(0)
+    f = PopulationFactors(thrust=1 + 0.02 * rng.normal(size=4), isp=1 + 0.01 * rng.normal(size=4),
+                          dry_mass=1 + 0.01 * rng.normal(size=4), propellant=1 + 0.005 * rng.normal(size=4),
+                          cd=np.asarray(1.05), density=np.asarray(0.93))
+    factor = {f"events.{e}.propulsion.thrust_vac": f.thrust[s] for s, e in enumerate(stage_events)}
+    factor |= {f"events.{e}.propulsion.isp_vac": f.isp[s] for s, e in enumerate(stage_events)}
+    factor |= {"events.E1.mass.dry_masses": f.dry_mass, "events.E1.mass.propellant_masses": f.propellant,
+               "tables.cd_launch.values": f.cd, "events.E1.atmosphere.density_scale": f.density}
+    values = [v0 * factor[p] for p, v0 in zip(dset.paths, dset.nominal)]
+    ours, theirs = dset.resolution.apply(program, values), disperse_population(program, f)
+
+    def gap(a, b, where=True):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        where = np.reshape(where, np.shape(where) + (1,) * (a.ndim - np.ndim(where)))  # a row's flag per element
+        return float(np.max(np.where(where, np.abs(a - b) / np.maximum(np.abs(b), 1e-300), 0.0), initial=0.0))
+
+    # the data region where an event sets a value (rows it does not set are never read: the stage-3 engine's
+    # row at E5, where the propulsion slot is null, is scaled by stage 4's factor there and by stage 3's here)
+    table = max(gap(a, b, m) for a, b, m in zip(jax.tree.leaves(ours.table), jax.tree.leaves(theirs.table),
+                                                jax.tree.leaves(program.mask)))
+    rest = max(gap(a, b) for a, b in zip(jax.tree.leaves((ours.models, ours.y0)),
+                                         jax.tree.leaves((theirs.models, theirs.y0))))
+    print(f"deck dispersions vs disperse_population: data region {table:.2e}, models and y0 {rest:.2e} relative")
+    assert table == 0.0 and rest < 6e-16  # y0.m: the liftoff mass summed in another order (measured 1.9e-16)
