@@ -224,3 +224,78 @@ def test_two_host_devices(tmp_path, deck_file, spec, study, cache):
             assert np.nanmax(np.abs(a[c] - b[c])) < 8e-7  # [m]
         else:
             assert gaps[c] < 1.3e-13
+
+
+# --- statistics, from the dataset ---------------------------------------------------------------------------
+
+
+def test_published_values():
+    """Success-run sample counts (zero failures: n = ln(1 - C) / ln R; e.g. MIL-HDBK-338B / the success-run
+    theorem tables) and the probability inside the 2-D "3 sigma" ellipse."""
+    assert S.samples_for_reliability(0.9973, 0.90) == 852  # the issue's figure
+    assert S.samples_for_reliability(0.90, 0.90) == 22
+    assert S.samples_for_reliability(0.95, 0.95) == 59
+    assert S.samples_for_reliability(0.99, 0.95) == 299
+    assert S.samples_for_reliability(0.90, 0.90, failures=1) == 38
+    assert S.samples_for_reliability(0.90, 0.90, failures=2) == 52
+    assert round(S.THREE_SIGMA_2D, 4) == 0.9889
+    e = S.ellipse([0, 1, 0, 2], [1, 0, 2, 1], probability=0.9973)
+    assert e["k"] == pytest.approx(3.4393, abs=5e-5)  # sqrt(-2 ln 0.0027)
+
+
+def test_ellipse_holds_its_probability():
+    rng = np.random.default_rng(8)
+    n = 100_000
+    cov = np.array([[4.0, 1.5], [1.5, 1.0]])
+    xy = rng.multivariate_normal([10.0, -3.0], cov, size=n)
+    for kw, p in ((dict(sigma=3.0), 1 - math.exp(-4.5)), (dict(probability=0.5), 0.5), (dict(sigma=1.0), 0.3935)):
+        e = S.ellipse(xy[:, 0], xy[:, 1], **kw)
+        se = math.sqrt(p * (1 - p) / n)
+        print(f"{kw}: holds {e['inside']:.5f}, expected {p:.5f} (binomial sigma {se:.1e})")
+        assert abs(e["probability"] - p) < 5e-5 and abs(e["inside"] - p) < 3.3 * se
+    w = np.linalg.eigvalsh(cov)
+    e = S.ellipse(xy[:, 0], xy[:, 1], sigma=3.0)
+    np.testing.assert_allclose(e["semi_axes"], 3 * np.sqrt(w[::-1]), rtol=0.015)  # sampling error ~0.5 %
+
+
+def test_describe_bootstrap_intervals():
+    import pandas as pd
+
+    rng = np.random.default_rng(2)
+    n = 10_000
+    x = rng.normal(5.0, 2.0, size=n)
+    df = pd.DataFrame({"sample": np.arange(n), "status": np.zeros(n, int), "final.x": x})
+    d = S.describe(df, ["final.x"], n_resamples=999).loc["final.x"]
+    half = (d["mean_hi"] - d["mean_lo"]) / 2
+    print(f"mean {d['mean']:.4f} [{d['mean_lo']:.4f}, {d['mean_hi']:.4f}]; 1.96 sigma/sqrt(n) = {1.96 * 2 / 100:.4f}")
+    assert half == pytest.approx(1.96 * 2.0 / math.sqrt(n), rel=0.1)
+    for q in S.PERCENTILES:  # the interval of each percentile holds the true one (5 at 95 %: a 1-in-4 false alarm
+        lo, hi = d[f"p{q:g}_lo"], d[f"p{q:g}_hi"]  # would be common, so widen to ~99.9 % by half-width x 1.7)
+        true = stats.norm(5.0, 2.0).ppf(q / 100)
+        c = (lo + hi) / 2
+        assert abs(true - c) < 1.7 * (hi - lo) / 2 + 1e-12, (q, lo, hi, true)
+        assert d[f"p{q:g}"] == pytest.approx(np.percentile(x, q), rel=1e-14)
+
+
+def test_statistics_read_the_dataset_and_exclude_failures(tmp_path, study):
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "copy"
+    shutil.copytree(study, out)
+    t = pq.read_table(M.chunk_path(out, 1)).to_pandas()
+    t.loc[t["sample"] == 5, "status"] = 3  # mark one sample failed, in the file
+    pq.write_table(pa.Table.from_pandas(t, preserve_index=False), M.chunk_path(out, 1))
+    status = S.status_table(out)
+    assert status["counts"] == {"completed": 11, "solver failure": 1} and status["failed"] == [(5, "solver failure")]
+    full, d = M.load_dataset(study), S.describe(out, ["E4.time", "final.semi_major_axis"], n_resamples=99)
+    kept = full[full["sample"] != 5]
+    assert d.loc["E4.time", "n"] == 11
+    assert d.loc["E4.time", "mean"] == pytest.approx(kept["E4.time"].mean(), rel=1e-15)
+    assert d.loc["final.semi_major_axis", "std"] == pytest.approx(kept["final.semi_major_axis"].std(), rel=1e-12)
+    text = S.report(out)
+    print(text)
+    assert "excluded from the statistics (1 failed samples): 5 (solver failure)" in text
+    assert "99.73 % success at 90 % confidence: 852" in text
