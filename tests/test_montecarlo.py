@@ -299,3 +299,16 @@ def test_statistics_read_the_dataset_and_exclude_failures(tmp_path, study):
     print(text)
     assert "excluded from the statistics (1 failed samples): 5 (solver failure)" in text
     assert "99.73 % success at 90 % confidence: 852" in text
+
+
+def test_dask_local_cluster(tmp_path, spec, study, cache, monkeypatch):
+    """The same study with its chunks scheduled on a Dask LocalCluster of two worker processes."""
+    pytest.importorskip("dask.distributed")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))  # workers
+    out = tmp_path / "dask"
+    summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache,
+                          scheduler="local")
+    print(f"dask: {summary}; load {os.getloadavg()}")
+    assert sorted(summary.chunks_run) == [0, 1, 2]
+    assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
+    assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
