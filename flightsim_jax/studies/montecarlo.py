@@ -115,9 +115,7 @@ def enable_compilation_cache(path=None):
     if path == "off":
         return None
     Path(path).mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_dir", str(path))  # JAX's defaults: programs that took >= 1 s to compile
     return str(path)
 
 
@@ -352,7 +350,7 @@ def chunk_indices(samples, chunk, c) -> np.ndarray:
 
 def run_study(spec: MissionSpec, out, *, samples: int, chunk: int = 64, seed: int = 0, lanes: int = 4,
               devices=None, scheduler=None, progress: bool = True, cache=None,
-              stop_after: int | None = None) -> StudySummary:
+              stop_after: int | None = None, on_chunk=None) -> StudySummary:
     """Run (or resume) the Monte Carlo study of ``spec`` (its ``[[dispersions]]``) into directory ``out``.
 
     ``samples`` N, ``chunk`` B (a multiple of lanes x devices), root ``seed``; ``lanes``: the ``vmap`` width each
@@ -360,7 +358,8 @@ def run_study(spec: MissionSpec, out, *, samples: int, chunk: int = 64, seed: in
     depends on it in the last bits); ``devices``: the local devices to
     shard each chunk over (default all); ``scheduler``: None (this process), ``"local"`` (a Dask ``LocalCluster``
     of two worker processes) or a Dask scheduler address; ``cache``: the persistent compilation cache directory
-    (:func:`enable_compilation_cache`); ``stop_after``: run at most this many chunks now (the rest on a rerun).
+    (:func:`enable_compilation_cache`); ``stop_after``: run at most this many chunks now (the rest on a rerun);
+    ``on_chunk``: called as ``on_chunk(chunk index, seconds)`` after each chunk is written (this process only).
     Bad dispersions, a bad chunk size or a directory of another study raise :class:`InputError` before anything
     is compiled.
     """
@@ -390,9 +389,12 @@ def run_study(spec: MissionSpec, out, *, samples: int, chunk: int = 64, seed: in
         indices = chunk_indices(samples, chunk, c)
         runner.compile()
         t_run = t_run or time.perf_counter()
+        t_chunk = time.perf_counter()
         values, result, elements = runner.run(seed, indices)
         _write_chunk(directory, c, rows(runner, indices, c, values, result, elements))
         _update_manifest(directory, manifest)
+        if on_chunk is not None:
+            on_chunk(c, time.perf_counter() - t_chunk)
         if bar is not None:
             bar.update(len(indices))
     if bar is not None:
