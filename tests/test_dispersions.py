@@ -299,7 +299,8 @@ DECK_ERRORS = [  # (deck text, the field the message must name, a phrase of the 
      "dispersions[0].distribution", "unknown distribution 'gaussian'"),
     ('[[dispersions]]\npath = "events.E1.propulsion.thrust_vac"\ndistribution = "normal"\nsigma = -1.0\n',
      "dispersions[0].sigma", "> 0"),
-    ('[[dispersions]]\npath = "events.E1.propulsion.thrust_vac"\ndistribution = "normal"\nsigma = 1.0\nmode = "relative"\n',
+    ('[[dispersions]]\npath = "events.E1.propulsion.thrust_vac"\ndistribution = "normal"\nsigma = 1.0\n'
+     'mode = "relative"\n',
      "dispersions[0].mode", "unknown mode"),
     ('[[dispersions]]\npath = "events.E1.propulsion.thrust_vac"\ndistribution = "uniform"\nlow = 2.0\nhigh = 1.0\n',
      "dispersions[0].high", "high > low"),
@@ -308,7 +309,8 @@ DECK_ERRORS = [  # (deck text, the field the message must name, a phrase of the 
     ('[[dispersions]]\npaths = ["events.E1.guidance.pitch_deg", "events.E1.guidance.yaw_deg"]\n'
      'distribution = "multivariate_normal"\nsigmas = [1.0, 1.0]\ncorrelation = [[1.0, 1.2], [1.2, 1.0]]\n',
      "dispersions[0].correlation", "[-1, 1]"),
-    ('[[dispersions]]\npaths = ["events.E1.guidance.pitch_deg", "events.E1.guidance.yaw_deg", "events.E1.aerodynamics.area"]\n'
+    ('[[dispersions]]\npaths = ["events.E1.guidance.pitch_deg", "events.E1.guidance.yaw_deg", '
+     '"events.E1.aerodynamics.area"]\n'
      'distribution = "multivariate_normal"\nsigmas = [1.0, 1.0, 1.0]\n'
      'correlation = [[1.0, 0.9, 0.9], [0.9, 1.0, -0.9], [0.9, -0.9, 1.0]]\n',
      "dispersions[0].correlation", "not positive definite"),

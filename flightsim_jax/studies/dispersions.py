@@ -51,7 +51,8 @@ def _fail(name, problem):
 
 
 def _finite(name, x):
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)) or not np.isfinite(x):
+    number = isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+    if not number or not np.isfinite(x):
         _fail(name, f"expected a finite number, got {x!r}")
     return float(x)
 

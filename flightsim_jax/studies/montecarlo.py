@@ -64,7 +64,8 @@ class StudyError(InputError):
 
 def _canonical(x):
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {"__class__": type(x).__name__, **{f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}}
+        fields = {f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        return {"__class__": type(x).__name__, **fields}
     if isinstance(x, dict):
         return {str(k): _canonical(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
     if isinstance(x, (list, tuple)):
