@@ -477,6 +477,8 @@ def load_dataset(directory, columns=None):
         raise StudyError(f"{directory}: no finished chunks")
     import pyarrow as pa
 
+    if columns is not None and "sample" not in columns:
+        columns = ["sample", *columns]
     table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
     return table.to_pandas().sort_values("sample", kind="stable").reset_index(drop=True)
 
