@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -86,6 +87,7 @@ def main():
     for devices in args.devices:
         for lanes in args.lanes:
             out = base / f"d{devices}-l{lanes}"
+            shutil.rmtree(out, ignore_errors=True)  # a fresh study (the compilation cache is kept)
             child_env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
                              PYTHONPATH=str(Path(__file__).resolve().parents[1]))
             proc = subprocess.run([sys.executable, __file__, "--samples", str(args.samples), "--chunk", str(args.chunk),
@@ -102,7 +104,7 @@ def main():
             row("  completed; seconds per chunk", f"{r['completed']}/{r['samples']}; "
                 + " ".join(f"{p['seconds']:.1f}" for p in r["per_chunk"]))
             row("  peak RSS after each chunk [MB]", " ".join(f"{p['max_rss_mb']:.0f}" for p in r["per_chunk"]))
-            row("  load average after the run", " ".join(f"{x:.1f}" for x in r["per_chunk"][-1]["load"]))
+            row("  load average after the run", r["per_chunk"][-1]["load"])
     from flightsim_jax.studies import montecarlo as M
 
     ref = M.load_dataset(runs[0]["out"])

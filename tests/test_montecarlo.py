@@ -312,3 +312,40 @@ def test_dask_local_cluster(tmp_path, spec, study, cache, monkeypatch):
     assert sorted(summary.chunks_run) == [0, 1, 2]
     assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
     assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
+
+
+def test_dask_worker_killed_mid_chunk(tmp_path, spec, study, cache, monkeypatch):
+    """A Dask worker killed (SIGKILL) while it holds a chunk: the scheduler reruns the chunk elsewhere and the study
+    ends with exactly the uninterrupted dataset."""
+    import threading
+
+    distributed = pytest.importorskip("dask.distributed")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = distributed.Client(cluster)
+    killed = {}
+
+    def kill_a_busy_worker():
+        deadline = time.time() + 600
+        while time.time() < deadline and not killed:
+            busy = [w for w, keys in client.processing().items() if any(str(k).startswith("chunk-") for k in keys)]
+            if busy:
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                killed["chunks"] = M.chunks_done(out)
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+            time.sleep(0.05)
+
+    out = tmp_path / "dask-killed"
+    thread = threading.Thread(target=kill_a_busy_worker, daemon=True)
+    thread.start()
+    try:
+        M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache,
+                    scheduler=cluster.scheduler_address)
+    finally:
+        thread.join(timeout=5)
+        client.close()
+        cluster.close()
+    print(f"killed worker {killed.get('pid')} with chunks {killed.get('chunks')} written")
+    assert "pid" in killed and len(killed["chunks"]) < 3
+    assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
