@@ -115,8 +115,10 @@ def cmd_montecarlo_rerun(args) -> int:
     from pathlib import Path
 
     from .io.report import format_event_table, write_all
-    from .studies.montecarlo import equal_rows, rerun_sample, stored_row
+    from .studies.montecarlo import equal_rows, library_digest, read_manifest, rerun_sample, stored_row
 
+    if read_manifest(args.dir).get("library_digest") != library_digest():
+        print("note: the library's sources changed since this study ran; its rows need not be reproduced")
     row, program, result = rerun_sample(args.dir, args.sample)
     stored = stored_row(args.dir, args.sample)
     differ = equal_rows(stored, row)
@@ -129,7 +131,11 @@ def cmd_montecarlo_rerun(args) -> int:
         for c, v in _final_elements(program, result).items() if c in finals))
     print("\n" + format_event_table(program, result))
     out = Path(args.out or Path(args.dir) / f"sample-{args.sample}")
-    files = write_all(out, program, result, figures=not args.no_figures)
+    try:
+        files = write_all(out, program, result, figures=not args.no_figures)
+    except ValueError as err:  # the deck's output quantities do not cover the figures
+        print(f"no figures: {err}")
+        files = write_all(out, program, result, figures=False)
     print("\nwrote " + ", ".join(str(f) for f in files))
     return 0 if not differ else 1
 

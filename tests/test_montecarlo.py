@@ -198,6 +198,16 @@ def test_another_study_directory_is_refused(tmp_path, spec, study):
     with pytest.raises(InputError, match="chunk: expected a positive multiple of lanes x devices"):
         M.run_study(spec, tmp_path / "new", samples=N, chunk=5, seed=SEED, lanes=LANES, progress=False)
     assert M.chunks_done(study) == [0, 1, 2]
+    import shutil
+
+    edited = tmp_path / "edited"  # a study begun by other library sources
+    shutil.copytree(study, edited)
+    manifest = json.loads((edited / "manifest.json").read_text())
+    assert manifest["library_digest"] == M.library_digest()
+    manifest["library_digest"] = "0" * 64
+    (edited / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(M.StudyError, match="the library's sources changed since this study started"):
+        M.run_study(spec, edited, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False)
 
 
 def test_two_host_devices(tmp_path, deck_file, spec, study, cache):

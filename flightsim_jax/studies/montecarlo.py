@@ -82,6 +82,16 @@ def deck_hash(spec: MissionSpec) -> str:
     return hashlib.sha256(json.dumps(_canonical(spec), sort_keys=True).encode()).hexdigest()
 
 
+def library_digest() -> str:
+    """SHA-256 of the library's sources and data files as they are on disk: a study resumed or re-flown by
+    changed code would not reproduce its rows (the versions alone do not show an edited checkout)."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(list(root.rglob("*.py")) + list(root.rglob("*.csv"))):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def versions() -> dict:
     out = {"python": platform.python_version()}
     for name in ("flightsim_jax", "jax", "jaxlib", "diffrax", "equinox", "numpy", "pyarrow"):
@@ -312,13 +322,17 @@ def _open(directory: Path, spec, seed, samples, chunk, lanes, n_devices, runner_
             if have.get(key) != want[key]:
                 raise StudyError(f"{directory} holds a study with {key} = {have.get(key)} (asked for {want[key]}): "
                                  "resume it with the same settings, or choose another --out directory")
+        if have.get("library_digest") != library_digest():
+            raise StudyError(f"{directory}: the library's sources changed since this study started (digest "
+                             f"{str(have.get('library_digest'))[:12]}…, now {library_digest()[:12]}…); its chunks "
+                             "would mix two programs: run the study into another --out directory")
         return have
     if directory.exists() and any(directory.iterdir()):
         raise StudyError(f"{directory} exists and is not a study directory: choose another --out directory")
     (directory / "chunks").mkdir(parents=True, exist_ok=True)
     _atomic_write_bytes(directory / "spec.pkl", pickle.dumps(spec))
     manifest = dict(format=FORMAT, deck_name=spec.name, **want, n_chunks=-(-samples // chunk),
-                    devices=n_devices, dispersed=runner_columns, versions=versions(),
+                    devices=n_devices, dispersed=runner_columns, versions=versions(), library_digest=library_digest(),
                     created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), chunks_done=[])
     _atomic_write_bytes(mpath, json.dumps(manifest, indent=1).encode())
     return manifest
