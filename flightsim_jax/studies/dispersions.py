@@ -340,6 +340,7 @@ def dispersions_from_deck(entries) -> tuple:
             raise deck_error(f"{where}.distribution", f"unknown distribution {name!r} (expected one of "
                              f"{sorted(DISTRIBUTIONS)}){did_you_mean(name, DISTRIBUTIONS)}")
         cls = DISTRIBUTIONS[name]
+        given_as = {}  # sigma -> three_sigma where the deck gave the 3-sigma value (errors name the deck key)
         for short, full in (("three_sigma", "sigma"), ("three_sigmas", "sigmas")):
             if short in entry:
                 if full in entry:
@@ -349,6 +350,11 @@ def dispersions_from_deck(entries) -> tuple:
                     entry[full] = ([float(v) / 3.0 for v in value] if isinstance(value, list) else float(value) / 3.0)
                 except (TypeError, ValueError):
                     raise deck_error(f"{where}.{short}", f"expected numbers, got {value!r}") from None
+                given_as[full] = short
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for full, short in (("sigma", "three_sigma"), ("sigmas", "three_sigmas")):
+            if full in fields and full not in entry:
+                raise deck_error(f"{where}.{full}", f"missing (give {where}.{full} or {where}.{short})")
         allowed = {f.name for f in dataclasses.fields(cls)}
         for key in entry:
             if key not in allowed:
@@ -362,7 +368,10 @@ def dispersions_from_deck(entries) -> tuple:
         try:
             out.append(cls(**kwargs))
         except InputError as e:
-            raise deck_error(f"{where}.{e.field}", e.problem) from None
+            name, _, rest = str(e.field).partition("[")
+            key = given_as.get(name, name) + (f"[{rest}" if rest else "")
+            problem = e.problem if name not in given_as else f"{e.problem} ({key} / 3)"
+            raise deck_error(f"{where}.{key}", problem) from None
         except TypeError as e:  # a missing required field of the class
             raise deck_error(where, str(e)) from None
     return tuple(out)
