@@ -56,6 +56,8 @@ ACCEPTED = {
     ("output", "removed"): "the output request has defaults (OutputSpec)",
     ("output.*", "removed"): "the output request has defaults (OutputSpec)",
     ("events[*].description", "removed"): "an event's description is optional",
+    ("dispersions", "removed"): "[[dispersions]] is optional (studies only; flightsim run ignores it)",
+    ("dispersions[*].shared", "removed"): "optional: an array input then gets a draw per element",
     ("events[*].class", "removed"): "the class defaults to ordered_primary (the sequence stays valid)",
     ("events[*].jettison", "removed"): "optional: no jettison",
     ("events[*].criteria[*].target", "negative"): "a target is any real (one already passed fires at once)",

@@ -336,7 +336,7 @@ def dispersions_from_deck(entries) -> tuple:
         name = entry.pop("distribution", None)
         if name is None:
             raise deck_error(f"{where}.distribution", f"missing (one of {sorted(DISTRIBUTIONS)})")
-        if name not in DISTRIBUTIONS:
+        if not isinstance(name, str) or name not in DISTRIBUTIONS:
             raise deck_error(f"{where}.distribution", f"unknown distribution {name!r} (expected one of "
                              f"{sorted(DISTRIBUTIONS)}){did_you_mean(name, DISTRIBUTIONS)}")
         cls = DISTRIBUTIONS[name]
