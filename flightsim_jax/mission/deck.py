@@ -12,6 +12,7 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame
       [[events.criteria]]        quantity, target, direction, scale, since
       [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees)
+    [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
 """
 
 import tomllib
@@ -20,7 +21,7 @@ from pathlib import Path
 from .._checks import InputError, deck_error, did_you_mean
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
-_TOP = {"mission", "initial", "solver", "output", "tables", "events"}
+_TOP = {"mission", "initial", "solver", "output", "tables", "events", "targeting"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -86,6 +87,7 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
     return MissionSpec(
         name=mission.get("name", source), description=mission.get("description", ""), initial=dict(initial),
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
+        targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
     )
 
 

@@ -1,0 +1,493 @@
+"""Targeting (vary / achieve): the differential corrector of DESIGN 7, with exact derivatives through the events.
+
+A :class:`TargetingProblem` names *varies* (deck paths, :class:`Vary`) and *achieves* (:class:`Achieve`: a summary
+quantity at an event's t⁻ or t⁺, or at the end of flight). The residual
+
+    r_i(x) = (achieved_i(x) - desired_i) / tolerance_i,      x_j = (value_j - start_j) / scale_j,
+
+is a pure JAX function of the scaled varies over a built Program (``Resolution.apply`` then ``run_mission``);
+the target is reached when every ``|r_i| <= 1``. Its Jacobian comes from ``jax.jacfwd`` (with
+``diffrax.ForwardMode``) when there are no more varies than achieves, else ``jax.jacrev`` (the default
+checkpointed adjoint): one pass per column or per row, whichever is fewer (DESIGN 5).
+
+**The iteration is a Python loop over one compiled ``value_and_jacobian``** (chosen over
+``optx.least_squares``/``optx.root_find``): optimistix runs its iteration inside one ``while_loop`` and exposes
+no iterates, so it cannot print the per-iteration record the issue asks for (residuals, step, Jacobian
+condition number), and its Gauss-Newton/LM would evaluate the residual and its Jacobian through separate
+traces. Here one function, compiled once and reused every iteration (and by later calls with the same
+mission structure), returns both. The linear algebra is numpy/scipy's (``numpy.linalg.lstsq``: the
+least-squares solution for fewer varies than achieves, the minimum-norm step for more, the SVD's condition
+number on the way).
+
+Methods: ``"newton"`` (Gauss-Newton: full least-squares / minimum-norm steps, halved while the residual
+norm grows) and ``"levenberg-marquardt"`` (damped steps ``(J^T J + lambda I) dx = -J^T r`` with the usual
+gain-ratio update of lambda). Bounds clip each trial point to the box. A target that cannot be reached
+ends with a status and the best point found, never an exception.
+
+Reference: GMAT's DifferentialCorrector (Newton-Raphson on forward differences) is the baseline this replaces;
+J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed. (Springer, 2006), ch. 10 (Gauss-Newton,
+Levenberg-Marquardt).
+"""
+
+import dataclasses
+import time
+from collections.abc import Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._checks import InputError, deck_error, did_you_mean
+from ..executive.trajectory import SUMMARY, run_mission
+
+try:  # the lead's shared resolver (DESIGN 7, "Addressing")
+    from .paths import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
+except ImportError:  # until it lands on this branch
+    from ._paths_fallback import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
+
+METHODS = ("newton", "levenberg-marquardt")
+JACOBIANS = ("auto", "forward", "reverse")
+SIDES = ("minus", "plus")
+END = "end"
+STATUS = {0: "converged", 1: "iteration limit reached", 2: "stalled (no step reduces the residual)",
+          3: "mission failed at the starting point"}
+"""Targeting outcomes (:attr:`TargetingResult.status`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Vary:
+    """A varied input: deck ``path`` (e.g. ``events.E7.criteria[0].target``), ``scale`` [deck units] (one unit
+    of the solver's variable), optional ``lower``/``upper`` bounds [deck units]. Starts at the deck's value."""
+
+    path: str
+    scale: float = 1.0
+    lower: float | None = None
+    upper: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Achieve:
+    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`) at
+    ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁻ of the
+    event that ended it); ``desired`` and ``tolerance`` in the quantity's SI units."""
+
+    quantity: str
+    desired: float
+    tolerance: float
+    event: str = END
+    side: str = "plus"
+
+    @property
+    def label(self) -> str:
+        where = "end" if self.event == END else f"{self.event}{'-' if self.side == 'minus' else '+'}"
+        return f"{self.quantity}@{where}"
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetingProblem:
+    """Varies, achieves and solver settings (the deck's ``[targeting]`` section)."""
+
+    vary: tuple
+    achieve: tuple
+    method: str = "newton"
+    max_iterations: int = 10
+    jacobian: str = "auto"
+
+
+# --- the [targeting] deck section ---------------------------------------------------------------------
+
+_SECTION = {"method", "max_iterations", "jacobian", "vary", "achieve"}
+_VARY = {f.name for f in dataclasses.fields(Vary)}
+_ACHIEVE = {f.name for f in dataclasses.fields(Achieve)}
+
+
+def _keys(path, table, allowed, required):
+    if not isinstance(table, dict):
+        raise deck_error(path, f"expected a table, got {table!r}")
+    for key in table:
+        if key not in allowed:
+            raise deck_error(f"{path}.{key}", f"unknown key (allowed: {sorted(allowed)}){did_you_mean(key, allowed)}")
+    for key in required:
+        if key not in table:
+            raise deck_error(f"{path}.{key}", "missing")
+
+
+def _num(path, value, positive=False):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    if not ok or (positive and value <= 0):
+        raise deck_error(path, f"expected a {'number > 0' if positive else 'finite number'}, got {value!r}")
+    return float(value)
+
+
+def problem_from_deck(section: dict) -> TargetingProblem:
+    """The deck's ``[targeting]`` table -> :class:`TargetingProblem` (structure and plain values checked; paths,
+    quantities and events are checked against the mission by :func:`prepare`)::
+
+        [targeting]
+        method = "newton"            # or "levenberg-marquardt"
+        max_iterations = 10
+        jacobian = "auto"            # "forward" (jacfwd), "reverse" (jacrev); auto: by the problem's shape
+        [[targeting.vary]]
+        path = "events.E7.criteria[0].target"
+        scale = 1.0e3                # [deck units]
+        lower = 1.9e7                # optional bounds [deck units]
+        [[targeting.achieve]]
+        quantity = "apoapsis_altitude"
+        event = "E9"                 # or "end"
+        side = "plus"                # t⁺ ("minus": t⁻)
+        desired = 2.0e7
+        tolerance = 1.0              # [quantity units]
+    """
+    _keys("targeting", section, _SECTION, ("vary", "achieve"))
+    method = section.get("method", "newton")
+    if method not in METHODS:
+        raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {method!r}"
+                         f"{did_you_mean(method, METHODS)}")
+    jac = section.get("jacobian", "auto")
+    if jac not in JACOBIANS:
+        raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {jac!r}"
+                         f"{did_you_mean(jac, JACOBIANS)}")
+    it = section.get("max_iterations", 10)
+    if not isinstance(it, int) or isinstance(it, bool) or it < 1:
+        raise deck_error("targeting.max_iterations", f"expected an integer >= 1, got {it!r}")
+    varies, achieves = [], []
+    for kind, cls, allowed, required, out in (("vary", Vary, _VARY, ("path",), varies),
+                                               ("achieve", Achieve, _ACHIEVE, ("quantity", "desired", "tolerance"),
+                                                achieves)):
+        items = section[kind]
+        if not isinstance(items, list) or not items:
+            raise deck_error(f"targeting.{kind}", f"expected a non-empty array of tables ([[targeting.{kind}]]), "
+                             f"got {items!r}")
+        for i, item in enumerate(items):
+            path = f"targeting.{kind}[{i}]"
+            _keys(path, item, allowed, required)
+            args = dict(item)
+            for key in ("scale", "tolerance"):
+                if key in args:
+                    args[key] = _num(f"{path}.{key}", args[key], positive=True)
+            for key in ("lower", "upper", "desired"):
+                if key in args:
+                    args[key] = _num(f"{path}.{key}", args[key])
+            for key in ("path", "quantity", "event", "side"):
+                if key in args and not isinstance(args[key], str):
+                    raise deck_error(f"{path}.{key}", f"expected a string, got {args[key]!r}")
+            out.append(cls(**args))
+    return TargetingProblem(tuple(varies), tuple(achieves), method, it, jac)
+
+
+# --- preparation: everything checked before any compile -------------------------------------------
+
+
+class _Compiled(eqx.Module):
+    """What the compiled residual needs besides the Program: the resolution and the achieve layout."""
+
+    resolution: Resolution
+    start: jnp.ndarray  # (n,) [deck units]
+    scale: jnp.ndarray  # (n,) [deck units]
+    desired: jnp.ndarray  # (m,)
+    tolerance: jnp.ndarray  # (m,)
+    event: tuple = eqx.field(static=True)  # per achieve: event index, or -1 for the end of flight
+    side: tuple = eqx.field(static=True)  # per achieve: "minus" / "plus"
+    quantity: tuple = eqx.field(static=True)
+
+
+@dataclasses.dataclass
+class Prepared:
+    """A checked targeting problem over a built Program (:func:`prepare`)."""
+
+    spec: object
+    program: object
+    problem: TargetingProblem
+    compiled: _Compiled
+    lower: np.ndarray  # (n,) scaled bounds (-inf where none)
+    upper: np.ndarray
+    mode: str  # "forward" or "reverse"
+
+    @property
+    def labels(self):
+        return tuple(a.label for a in self.problem.achieve)
+
+    @property
+    def paths(self):
+        return tuple(v.path for v in self.problem.vary)
+
+
+def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
+    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
+    compile happens here)."""
+    from ..mission.build import build_mission
+
+    if program is None:
+        program = build_mission(spec)
+    names = program.layout.event_names
+    if not problem.vary:
+        raise deck_error("targeting.vary", "missing (at least one vary)")
+    if not problem.achieve:
+        raise deck_error("targeting.achieve", "missing (at least one achieve)")
+    paths = [v.path for v in problem.vary]
+    for i, p in enumerate(paths):
+        if paths.index(p) != i:
+            raise deck_error(f"targeting.vary[{i}].path", f"{p!r} is varied twice")
+    try:
+        resolution = resolve(spec, paths, program)
+    except InputError as err:
+        i = next((i for i, p in enumerate(paths) if p in str(err)), None)
+        raise InputError(f"targeting.vary[{i}].path: {err}" if i is not None else str(err)) from None
+    start = np.array([float(np.asarray(n)) for n in resolution.nominal])
+    scale = np.array([v.scale for v in problem.vary], dtype=float)
+    lower = np.full(len(paths), -np.inf)
+    upper = np.full(len(paths), np.inf)
+    for i, v in enumerate(problem.vary):
+        if v.scale <= 0 or not np.isfinite(v.scale):
+            raise deck_error(f"targeting.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
+        if v.lower is not None:
+            lower[i] = (v.lower - start[i]) / scale[i]
+        if v.upper is not None:
+            upper[i] = (v.upper - start[i]) / scale[i]
+        if not (lower[i] <= 0.0 <= upper[i]):
+            raise deck_error(f"targeting.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
+                             f"{start[i]!r} of {v.path}")
+    events, sides, quantities = [], [], []
+    for i, a in enumerate(problem.achieve):
+        path = f"targeting.achieve[{i}]"
+        if a.quantity not in SUMMARY:
+            raise deck_error(f"{path}.quantity", f"unknown achieve quantity {a.quantity!r} (logged quantities: "
+                             f"{list(SUMMARY)}){did_you_mean(a.quantity, SUMMARY)}")
+        if a.event != END and a.event not in names:
+            raise deck_error(f"{path}.event", f"unknown event {a.event!r} (events: {list(names)} or 'end')"
+                             f"{did_you_mean(a.event, names)}")
+        if a.side not in SIDES:
+            raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {a.side!r}")
+        if a.event == names[0] and a.side == "minus":
+            raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
+        if not (a.tolerance > 0 and np.isfinite(a.tolerance)):
+            raise deck_error(f"{path}.tolerance", f"expected a number > 0, got {a.tolerance!r}")
+        events.append(-1 if a.event == END else names.index(a.event))
+        sides.append(a.side)
+        quantities.append(a.quantity)
+    if problem.method not in METHODS:
+        raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
+    if problem.jacobian not in JACOBIANS:
+        raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {problem.jacobian!r}")
+    mode = problem.jacobian
+    if mode == "auto":
+        mode = "forward" if len(problem.vary) <= len(problem.achieve) else "reverse"
+    compiled = _Compiled(resolution, jnp.asarray(start), jnp.asarray(scale),
+                         jnp.asarray([a.desired for a in problem.achieve], dtype=float),
+                         jnp.asarray([a.tolerance for a in problem.achieve], dtype=float),
+                         tuple(events), tuple(sides), tuple(quantities))
+    return Prepared(spec, program, problem, compiled, lower, upper, mode)
+
+
+# --- the residual and its Jacobian (one compiled function) ----------------------------------------
+
+
+def achieved_values(result, event, side, quantity):
+    """The achieved quantities of a :class:`MissionResult`: per achieve, ``log.summary_minus/plus[quantity]`` of
+    the slot where ``event`` fired (found through ``log.index``), or t⁻ of the last slot that fired for the
+    end of flight. Also returns whether every named event fired (nan values where one did not)."""
+    index = result.log.index
+    slots = jnp.arange(index.shape[0])
+    last = jnp.max(jnp.where(index >= 0, slots, 0))
+    values, ok = [], []
+    for k, s, q in zip(event, side, quantity):
+        table = result.log.summary_minus if (s == "minus" or k < 0) else result.log.summary_plus
+        if k < 0:
+            slot, fired = last, jnp.asarray(True)
+        else:
+            hit = index == k
+            slot, fired = jnp.argmax(hit), jnp.any(hit)
+        values.append(jnp.where(fired, table[q][slot], jnp.nan))
+        ok.append(fired)
+    return jnp.stack(values), jnp.all(jnp.stack(ok))
+
+
+def _residual(x, program, c: _Compiled, adjoint):
+    values = c.start + c.scale * x
+    p = c.resolution.apply(program, [values[i] for i in range(values.shape[0])])
+    result = run_mission(p, adjoint=adjoint)
+    achieved, fired = achieved_values(result, c.event, c.side, c.quantity)
+    r = (achieved - c.desired) / c.tolerance
+    return r, (achieved, result.status, fired)
+
+
+@eqx.filter_jit
+def _value_and_jacobian_forward(x, program, c):
+    jac, (r, aux) = jax.jacfwd(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*_residual(z, program, c, diffrax.ForwardMode())),
+                               has_aux=True)(x)
+    return r, jac, aux
+
+
+@eqx.filter_jit
+def _value_and_jacobian_reverse(x, program, c):
+    jac, (r, aux) = jax.jacrev(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*_residual(z, program, c, None)),
+                               has_aux=True)(x)
+    return r, jac, aux
+
+
+def value_and_jacobian(prep: Prepared, x):
+    """``(r, J, (achieved, mission status, all named events fired))`` at scaled varies ``x`` (NumPy); J is
+    d r / d x, by ``jacfwd`` or ``jacrev`` as ``prep.mode`` says. Compiled once per mission structure."""
+    fn = _value_and_jacobian_forward if prep.mode == "forward" else _value_and_jacobian_reverse
+    r, jac, (achieved, status, fired) = jax.device_get(fn(jnp.asarray(x, dtype=float), prep.program, prep.compiled))
+    return np.asarray(r), np.asarray(jac), (np.asarray(achieved), int(status), bool(fired))
+
+
+# --- the iteration ------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Iteration:
+    """One accepted point of the iteration: residuals r (tolerance units), the varies [deck units], the step
+    taken from it (scaled; None at the last), the Jacobian's 2-norm condition number and the wall time [s]."""
+
+    k: int
+    values: np.ndarray
+    achieved: np.ndarray
+    residual: np.ndarray
+    step: np.ndarray | None
+    condition: float
+    seconds: float
+
+
+@dataclasses.dataclass
+class TargetingResult:
+    """Outcome: ``status`` (:data:`STATUS`; 0 converged), the best point's deck values, achieved quantities and
+    residuals, the iteration record and the number of mission evaluations (each with its Jacobian)."""
+
+    status: int
+    values: np.ndarray
+    achieved: np.ndarray
+    residual: np.ndarray
+    iterations: list
+    evaluations: int
+    paths: tuple
+    labels: tuple
+    mode: str
+    compile_seconds: float
+
+    @property
+    def converged(self) -> bool:
+        return self.status == 0
+
+    @property
+    def message(self) -> str:
+        return STATUS[self.status]
+
+
+def _check_columns(prep: Prepared, jac):
+    """A vary that moves no achieved quantity (a zero Jacobian column) is an input error naming it."""
+    for j in range(jac.shape[1]):
+        if np.all(jac[:, j] == 0.0):
+            raise deck_error(f"targeting.vary[{j}].path", f"{prep.paths[j]} does not affect any achieved quantity "
+                             f"({', '.join(prep.labels)}): its Jacobian column is zero")
+
+
+def _gauss_newton_step(jac, r, damping=0.0):
+    """Least-squares (m > n) / minimum-norm (m < n) solution of ``J dx = -r``, damped (LM) if asked; and the
+    condition number of J (singular values from the same SVD)."""
+    sv = np.linalg.svd(jac, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+    if damping == 0.0:
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+    else:
+        n = jac.shape[1]
+        step = np.linalg.solve(jac.T @ jac + damping * np.eye(n), -jac.T @ r)
+    return step, cond
+
+
+def solve(prep: Prepared, *, callback=None, x0=None) -> TargetingResult:
+    """Run the differential corrector from the deck's values (or scaled ``x0``). ``callback(Iteration)`` is
+    called at every accepted point (the CLI prints the table from it)."""
+    n = len(prep.paths)
+    x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
+    start = np.asarray(prep.compiled.start)
+    scale = np.asarray(prep.compiled.scale)
+    t0 = time.perf_counter()
+    r, jac, (ach, status, fired) = value_and_jacobian(prep, x)
+    compile_s = time.perf_counter() - t0
+    evaluations = 1
+    common = dict(paths=prep.paths, labels=prep.labels, mode=prep.mode, compile_seconds=compile_s)
+    if status != 0 or not fired or not np.all(np.isfinite(r)):
+        return TargetingResult(3, start + scale * x, ach, r, [], evaluations, **common)
+    _check_columns(prep, jac)
+    history = []
+    damping = 1e-3 * float(np.max(np.sum(jac * jac, axis=0)))
+    seconds = compile_s  # wall time of the evaluations that produced the current point (the first: compile + run)
+    for k in range(prep.problem.max_iterations + 1):
+        cost = 0.5 * float(r @ r)
+        converged = bool(np.all(np.abs(r) <= 1.0))
+        if converged or k == prep.problem.max_iterations:
+            it = Iteration(k, start + scale * x, ach, r, None, _gauss_newton_step(jac, r)[1], seconds)
+            history.append(it)
+            if callback:
+                callback(it)
+            return TargetingResult(0 if converged else 1, start + scale * x, ach, r, history, evaluations, **common)
+        lm = prep.problem.method == "levenberg-marquardt"
+        step, cond = _gauss_newton_step(jac, r, damping if lm else 0.0)
+        it = Iteration(k, start + scale * x, ach, r, step, cond, seconds)
+        history.append(it)
+        if callback:
+            callback(it)
+        accepted = False
+        t_eval = time.perf_counter()
+        for _ in range(8):  # step halving (Newton) / damping increase (LM)
+            x_try = np.clip(x + step, prep.lower, prep.upper)
+            r_try, jac_try, (ach_try, st_try, fired_try) = value_and_jacobian(prep, x_try)
+            evaluations += 1
+            ok = st_try == 0 and fired_try and np.all(np.isfinite(r_try)) and np.all(np.isfinite(jac_try))
+            cost_try = 0.5 * float(r_try @ r_try) if ok else np.inf
+            if lm:
+                predicted = cost - 0.5 * float(np.sum((r + jac @ (x_try - x)) ** 2))
+                rho = (cost - cost_try) / predicted if predicted > 0 else -1.0
+                if ok and rho > 0:
+                    damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                    accepted = True
+                else:
+                    damping *= 4.0
+                    step, _ = _gauss_newton_step(jac, r, damping)
+            elif ok and cost_try < cost:
+                accepted = True
+            else:
+                step = 0.5 * step
+            if accepted:
+                x, r, jac, ach = x_try, r_try, jac_try, ach_try
+                break
+        seconds = time.perf_counter() - t_eval
+        if not accepted:
+            it = Iteration(k + 1, start + scale * x, ach, r, None, cond, seconds)
+            history.append(it)
+            if callback:
+                callback(it)
+            return TargetingResult(2, start + scale * x, ach, r, history, evaluations, **common)
+    raise AssertionError("unreachable")
+
+
+def target(spec, problem: TargetingProblem | None = None, *, program=None, callback=None) -> TargetingResult:
+    """Target ``spec`` (its ``[targeting]`` section unless ``problem`` is given)."""
+    if problem is None:
+        if getattr(spec, "targeting", None) is None:
+            raise deck_error("targeting", "missing (the deck has no [targeting] section)")
+        problem = problem_from_deck(spec.targeting)
+    return solve(prepare(spec, problem, program), callback=callback)
+
+
+def targeted_spec(spec, result: TargetingResult):
+    """``spec`` with the varied values replaced by the result's (and no ``[targeting]`` section)."""
+    for path, v in zip(result.paths, result.values):
+        spec = with_deck_value(spec, path, float(v))
+    return spec
+
+
+def format_iteration(it: Iteration, labels: Sequence[str], header=False) -> str:
+    """One row of the iteration table (the header first with ``header``)."""
+    lines = []
+    if header:
+        lines.append(f"{'it':>3}  {'max|r|':>10}  {'|step|':>10}  {'cond(J)':>10}  {'t [s]':>7}  residuals (tolerance units: "
+                     + ", ".join(labels) + ")")
+    step = "" if it.step is None else f"{np.linalg.norm(it.step):.3e}"
+    lines.append(f"{it.k:>3}  {np.max(np.abs(it.residual)):>10.3e}  {step:>10}  {it.condition:>10.3e}  "
+                 f"{it.seconds:>7.1f}  " + " ".join(f"{v:+.3e}" for v in it.residual))
+    return "\n".join(lines)
