@@ -1,4 +1,5 @@
-"""Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK``, ``flightsim checkcases``.
+"""Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK``, ``flightsim checkcases``,
+``flightsim target DECK [--out DIR]``, ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``).
 """
@@ -65,6 +66,71 @@ def cmd_checkcases(args) -> int:
     return 0 if all(r["ok"] or r["known_deviation"] for r in rows) else 1
 
 
+def cmd_target(args) -> int:
+    """Target the deck's ``[targeting]`` section; print the iteration table; write the targeted deck."""
+    import os
+    from pathlib import Path
+
+    from .mission.deck import load_deck
+    from .studies import targeting as tg
+
+    deck = Path(args.deck)
+    spec = load_deck(deck)
+    if spec.targeting is None:
+        raise InputError(f"{deck}: targeting: missing (the deck has no [targeting] section)")
+    t0 = time.perf_counter()
+    prep = tg.prepare(spec, tg.problem_from_deck(spec.targeting))
+    print(f"mission {spec.name!r}: {len(prep.paths)} varies, {len(prep.labels)} achieves, "
+          f"{prep.problem.method}, Jacobian by {'jacfwd' if prep.mode == 'forward' else 'jacrev'} "
+          f"— prepared in {time.perf_counter() - t0:.1f} s")
+    print("compiling the residual and its Jacobian (the first row's time includes it) …", flush=True)
+    first = [True]
+
+    def show(it):
+        print(tg.format_iteration(it, prep.labels, header=first[0]), flush=True)
+        first[0] = False
+
+    res = tg.solve(prep, callback=show)
+    print(f"\nstatus: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} mission "
+          f"evaluations (each with its Jacobian); compile + first evaluation {res.compile_seconds:.1f} s; "
+          f"load {os.getloadavg()[0]:.1f}")
+    print(f"\n{'vary':<40}{'start':>22}{'targeted':>22}")
+    for p, a, b in zip(res.paths, prep.compiled.start, res.values):
+        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+    print(f"\n{'achieve':<32}{'desired':>20}{'achieved':>22}{'error':>14}{'tolerance':>12}")
+    for a, v in zip(prep.problem.achieve, res.achieved):
+        print(f"{a.label:<32}{a.desired:>20.12g}{float(v):>22.12g}{float(v) - a.desired:>14.3e}{a.tolerance:>12.3g}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        written = out / f"{deck.stem}_targeted.toml"
+        written.write_text(tg.targeted_deck_text(deck.read_text(), spec, res))
+        print(f"\nwrote {written} (the deck with the targeted values)")
+    return 0 if res.converged else 4
+
+
+def cmd_sensitivity(args) -> int:
+    """Derivatives of final quantities w.r.t. the deck's numeric inputs: ranked table and CSV."""
+    import os
+    from pathlib import Path
+
+    from .mission.deck import load_deck
+    from .studies import sensitivity as sens
+
+    spec = load_deck(args.deck)
+    t0 = time.perf_counter()
+    table = sens.sensitivities(spec, args.of or sens.DEFAULT_OUTPUTS, progress=lambda m: print(m, flush=True))
+    print(f"done in {time.perf_counter() - t0:.1f} s (load {os.getloadavg()[0]:.1f})\n")
+    print(sens.format_table(table, top=args.top))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / "sensitivity.csv"
+        sens.write_csv(path, table)
+        print(f"\nwrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="flightsim", description="flightsim_jax: vehicle flight simulation")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -78,6 +144,18 @@ def main(argv=None) -> int:
     val.set_defaults(func=cmd_validate)
     chk = sub.add_parser("checkcases", help="run the NASA check cases and print the comparison table")
     chk.set_defaults(func=cmd_checkcases)
+    tgt = sub.add_parser("target", help="solve the deck's [targeting] section (vary / achieve)")
+    tgt.add_argument("deck", help="TOML mission deck with a [targeting] section")
+    tgt.add_argument("--out", help="directory for the targeted deck (DECK_targeted.toml)")
+    tgt.set_defaults(func=cmd_target)
+    sen = sub.add_parser("sensitivity", help="derivatives of final quantities w.r.t. every numeric deck input")
+    sen.add_argument("deck", help="TOML mission deck")
+    sen.add_argument("--of", action="append", metavar="QUANTITY@EVENT",
+                     help="a logged quantity at an event's t+ (E9), t- (E9-) or the end (end); repeatable "
+                          "(default: apoapsis_altitude@end, periapsis_altitude@end)")
+    sen.add_argument("--top", type=int, default=25, help="rows of the ranked table to print (default 25)")
+    sen.add_argument("--out", help="directory for sensitivity.csv (every row)")
+    sen.set_defaults(func=cmd_sensitivity)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -219,7 +219,9 @@ def _set(node, path, value):
 
 @pytest.fixture(scope="module")
 def deck():
-    return tomllib.loads(DECK.read_text())
+    data = tomllib.loads(DECK.read_text())
+    data.pop("targeting", None)  # read by `flightsim target` only (build ignores it); its checks: test_targeting.py
+    return data
 
 
 @pytest.fixture

@@ -3,8 +3,11 @@
 Same interface (:func:`deck_value`, :func:`with_deck_value`, :func:`resolve`, ``Resolution.apply``), restricted
 to scalar deck values (a scalar field, or one element ``[i]`` of an array field) whose Program leaves are
 affine in the value (criteria targets, model parameters, ``delta_v``, ``delta_mass``, masses). The map is
-found by building the deck twice (nominal and perturbed): every leaf that moves is a leaf the value feeds,
-``leaf = leaf0 + (value - value0) * coefficient``. Targeting imports the real resolver when it exists.
+found by building the deck at the value +- h (central difference, h = 1e-5 relative): every leaf that moves
+is a leaf the value feeds, ``leaf = leaf0 + (value - value0) * coefficient``. Exact (to rounding, ~1e-11) for
+affine leaves; for a non-affine one (``initial.latitude_deg`` feeds the initial state through trigonometry)
+the map is its tangent at the deck's value: right for derivatives there, not for large changes.
+Targeting and sensitivities import the real resolver when it exists.
 """
 
 import dataclasses
@@ -172,7 +175,7 @@ class Resolution(eqx.Module):
 
 
 def resolve(spec: MissionSpec, paths, program=None) -> Resolution:
-    """Resolve scalar deck paths to the Program leaves they feed (two builds per path)."""
+    """Resolve scalar deck paths to the Program leaves they feed (two builds per path, ~0.7 s each)."""
     from ..mission.build import build_mission
 
     program = build_mission(spec) if program is None else program
@@ -182,17 +185,18 @@ def resolve(spec: MissionSpec, paths, program=None) -> Resolution:
         v0 = deck_value(spec, path)
         if v0.shape != ():
             raise deck_error(path, "the stand-in resolver takes scalar values only (name one element: [i])")
-        h = max(abs(float(v0)), 1.0) * 1e-3
-        moved = jax.tree_util.tree_leaves(build_mission(with_deck_value(spec, path, float(v0) + h)))
+        h = max(abs(float(v0)), 1.0) * 1e-5
+        up = jax.tree_util.tree_leaves(build_mission(with_deck_value(spec, path, float(v0) + h)))
+        down = jax.tree_util.tree_leaves(build_mission(with_deck_value(spec, path, float(v0) - h)))
         idxs, coefs = [], []
-        for i, (a, b) in enumerate(zip(base, moved)):
-            a, b = np.asarray(a), np.asarray(b)
-            if a.shape != b.shape or np.array_equal(a, b):
+        for i, (a, b, c) in enumerate(zip(base, up, down)):
+            a, b, c = np.asarray(a), np.asarray(b), np.asarray(c)
+            if a.shape != b.shape or (np.array_equal(a, b) and np.array_equal(a, c)):
                 continue
             if a.dtype.kind not in "fc":
                 raise deck_error(path, "an integer or boolean field (it selects structure); not a study input")
             idxs.append(i)
-            coefs.append(jnp.asarray((b - a) / h))
+            coefs.append(jnp.asarray((b - c) / (2 * h)))
         if not idxs:
             raise deck_error(path, "feeds no Program leaf (a static field?)")
         nominal.append(np.asarray(float(v0)))

@@ -30,6 +30,7 @@ Levenberg-Marquardt).
 """
 
 import dataclasses
+import re
 import time
 from collections.abc import Sequence
 
@@ -40,12 +41,24 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
+from .._math.quaternion import safe_norm
 from ..executive.trajectory import SUMMARY, run_mission
 
 try:  # the lead's shared resolver (DESIGN 7, "Addressing")
     from .paths import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
 except ImportError:  # until it lands on this branch
     from ._paths_fallback import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
+
+STATE_QUANTITIES = {
+    "radius": lambda r, v: safe_norm(r),  # |r| [m], ECI
+    "radial_velocity": lambda r, v: jnp.dot(r, v) / safe_norm(r),  # r̂·v [m/s]
+    "horizontal_velocity": lambda r, v: safe_norm(v - (jnp.dot(r, v) / jnp.dot(r, r)) * r),  # |v - (r̂·v) r̂| [m/s]
+}
+"""Achieve quantities computed from the logged t⁻/t⁺ state itself (ECI position and velocity), beside the logged
+summary quantities. Circular orbit of radius R: ``radius = R``, ``radial_velocity = 0``,
+``horizontal_velocity = sqrt(mu/R)``: three smooth conditions, where the apsides (or the eccentricity, a norm)
+have a kink at the circle that a Newton iteration cannot pass quadratically."""
+QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES)
 
 METHODS = ("newton", "levenberg-marquardt")
 JACOBIANS = ("auto", "forward", "reverse")
@@ -69,7 +82,8 @@ class Vary:
 
 @dataclasses.dataclass(frozen=True)
 class Achieve:
-    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`) at
+    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY` or of
+    :data:`STATE_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁻ of the
     event that ended it); ``desired`` and ``tolerance`` in the quantity's SI units."""
 
@@ -216,10 +230,12 @@ class Prepared:
 
 def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
     """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
-    compile happens here)."""
+    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
+    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
     from ..mission.build import build_mission
 
     if program is None:
+        spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
         program = build_mission(spec)
     names = program.layout.event_names
     if not problem.vary:
@@ -252,9 +268,9 @@ def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
     events, sides, quantities = [], [], []
     for i, a in enumerate(problem.achieve):
         path = f"targeting.achieve[{i}]"
-        if a.quantity not in SUMMARY:
-            raise deck_error(f"{path}.quantity", f"unknown achieve quantity {a.quantity!r} (logged quantities: "
-                             f"{list(SUMMARY)}){did_you_mean(a.quantity, SUMMARY)}")
+        if a.quantity not in QUANTITIES:
+            raise deck_error(f"{path}.quantity", f"unknown achieve quantity {a.quantity!r} (quantities: "
+                             f"{list(QUANTITIES)}){did_you_mean(a.quantity, QUANTITIES)}")
         if a.event != END and a.event not in names:
             raise deck_error(f"{path}.event", f"unknown event {a.event!r} (events: {list(names)} or 'end')"
                              f"{did_you_mean(a.event, names)}")
@@ -293,13 +309,16 @@ def achieved_values(result, event, side, quantity):
     last = jnp.max(jnp.where(index >= 0, slots, 0))
     values, ok = [], []
     for k, s, q in zip(event, side, quantity):
-        table = result.log.summary_minus if (s == "minus" or k < 0) else result.log.summary_plus
+        minus = s == "minus" or k < 0
+        table = result.log.summary_minus if minus else result.log.summary_plus
+        states = result.log.minus if minus else result.log.plus
         if k < 0:
             slot, fired = last, jnp.asarray(True)
         else:
             hit = index == k
             slot, fired = jnp.argmax(hit), jnp.any(hit)
-        values.append(jnp.where(fired, table[q][slot], jnp.nan))
+        value = STATE_QUANTITIES[q](states.r[slot], states.v[slot]) if q in STATE_QUANTITIES else table[q][slot]
+        values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
     return jnp.stack(values), jnp.all(jnp.stack(ok))
 
@@ -491,3 +510,99 @@ def format_iteration(it: Iteration, labels: Sequence[str], header=False) -> str:
     lines.append(f"{it.k:>3}  {np.max(np.abs(it.residual)):>10.3e}  {step:>10}  {it.condition:>10.3e}  "
                  f"{it.seconds:>7.1f}  " + " ".join(f"{v:+.3e}" for v in it.residual))
     return "\n".join(lines)
+
+
+# --- the targeted deck: the original text with the varied values substituted --------------------------
+
+_NUMBER = r"[-+]?(?:\d[\d_]*\.?[\d_]*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?|inf|nan)"
+_HEADER = re.compile(r"^\s*\[\[?\s*([A-Za-z0-9_.\"]+)\s*\]\]?", re.M)
+
+
+def _sections(text):
+    """``[(header name, is array, start, end)]`` of every table header in ``text`` (body from start to end)."""
+    heads = [(m.group(1), m.group(0).lstrip().startswith("[["), m.start(), m.end()) for m in _HEADER.finditer(text)]
+    return [(name, arr, s, heads[i + 1][2] if i + 1 < len(heads) else len(text)) for i, (name, arr, s, _) in
+            enumerate(heads)]
+
+
+def _value_span(text, start, end, key, element=None, occurrence=0):
+    """Span of the number assigned to ``key`` (its ``element``-th entry when the value is an array;
+    the ``occurrence``-th assignment) between ``start`` and ``end`` of ``text``; None if not found."""
+    body = text[start:end]
+    hits = list(re.finditer(rf"(?<![A-Za-z0-9_]){re.escape(key)}\s*=\s*", body))
+    hits = [h for h in hits if "#" not in body[body.rfind("\n", 0, h.start()) + 1:h.start()]]
+    if len(hits) <= occurrence:
+        return None
+    pos = hits[occurrence].end()
+    if element is None:
+        m = re.compile(_NUMBER).match(body, pos)
+        return None if m is None else (start + m.start(), start + m.end())
+    if not body.startswith("[", pos):
+        return None
+    for i, m in enumerate(re.compile(_NUMBER).finditer(body, pos + 1)):
+        if i == element:
+            return start + m.start(), start + m.end()
+    return None
+
+
+def _span_of_path(text, spec, path):
+    """Where the deck text gives the value at ``path`` (the grammar of :mod:`flightsim_jax.studies.paths`)."""
+    parts = re.findall(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)", path)
+    idx = [[int(i) for i in re.findall(r"\d+", b)] for _, b in parts]
+    names = [a for a, _ in parts]
+    secs = _sections(text)
+    if names[0] == "initial":
+        sec = next((s for s in secs if s[0] == "initial"), None)
+        return sec and _value_span(text, sec[2], sec[3], names[1], (idx[1] or [None])[0])
+    if names[0] == "tables":
+        sec = next((s for s in secs if s[0] == f"tables.{names[1]}"), None)
+        return sec and _value_span(text, sec[2], sec[3], names[2], (idx[2] or [None])[0])
+    if names[0] != "events":
+        return None
+    event_names = [e.name for e in spec.events]
+    k, rest, rest_idx = (idx[0][0], names[1:], idx[1:]) if idx[0] else (event_names.index(names[1]), names[2:], idx[2:])
+    starts = [i for i, s in enumerate(secs) if s[0] == "events" and s[1]]
+    first = starts[k]
+    last = starts[k + 1] if k + 1 < len(starts) else next(
+        (i for i in range(first + 1, len(secs)) if not secs[i][0].startswith("events.")), len(secs))
+    block = secs[first:last]
+    if rest[0] == "criteria":
+        j = rest_idx[0][0]
+        own = block[0]
+        span = _value_span(text, own[2], own[3], "criteria")
+        if span is not None or re.search(r"(?m)^\s*criteria\s*=", text[own[2]:own[3]]):
+            return _value_span(text, own[2], own[3], "target", occurrence=j)
+        crit = [s for s in block if s[0] == "events.criteria"]
+        return _value_span(text, crit[j][2], crit[j][3], "target") if j < len(crit) else None
+    if rest[0] in ("delta_v", "delta_mass"):
+        own = block[0]
+        return _value_span(text, own[2], own[3], rest[0], (rest_idx[0] or [None])[0])
+    slot, param = rest[0], rest[1]
+    sec = next((s for s in block if s[0] == f"events.inputs.{slot}"), None)
+    return sec and _value_span(text, sec[2], sec[3], param, (rest_idx[1] or [None])[0])
+
+
+def targeted_deck_text(text: str, spec, result: TargetingResult) -> str:
+    """The deck ``text`` with each varied value replaced by the result's (``repr`` of the float, so the written
+    deck reproduces the point exactly); checked by re-parsing: the new deck equals ``targeted_spec``."""
+    import tomllib
+
+    from ..mission.deck import parse_deck
+
+    spans = []
+    for path, v in zip(result.paths, result.values):
+        span = _span_of_path(text, spec, path)
+        if span is None:
+            raise InputError(f"{path}: could not find its value in the deck text to substitute")
+        spans.append((span, repr(float(v))))
+    for (s, e), new in sorted(spans, reverse=True):
+        text = text[:s] + new + text[e:]
+    got = parse_deck(tomllib.loads(text), source=spec.name)
+    same = all(float(deck_value(got, p)) == float(v) for p, v in zip(result.paths, result.values))
+    back, orig = got, spec  # every other field unchanged: put the deck's values back on both sides and compare
+    for p in result.paths:
+        back, orig = with_deck_value(back, p, deck_value(spec, p)), with_deck_value(orig, p, deck_value(spec, p))
+    if not same or repr(dataclasses.replace(back, name="")) != repr(dataclasses.replace(orig, name="")):
+        raise InputError("the targeted deck text does not re-parse to the targeted values (a varied value is given "
+                         "in a form the substitution does not handle)")
+    return text

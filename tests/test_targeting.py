@@ -1,0 +1,295 @@
+"""Targeting (issue 9): the differential corrector of ``flightsim_jax.studies.targeting`` and its command line.
+
+Compiled programs, shared through module-scoped fixtures:
+
+- a two-body Hohmann transfer (a deck of its own, impulsive burns): the forward-mode Jacobian (two varies, two
+  achieves) and the reverse-mode one (a third vary that moves nothing, for the zero-column refusal and the
+  forward/reverse comparison);
+- the bundled four-stage mission: the reverse-mode Jacobian of its ``[targeting]`` section (six varies, four
+  achieves), compiled once by ``flightsim target`` and reused by the test that calls it again; and one forward
+  run (``flightsim run`` of the written deck).
+"""
+
+import json
+import math
+import os
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from flightsim_jax import InputError, cli
+from flightsim_jax.executive import trajectory
+from flightsim_jax.mission.deck import load_deck, parse_deck
+from flightsim_jax.studies import targeting as tg
+
+MU = 3.986004418e14  # [m^3/s^2]
+R1, R2 = 7.0e6, 4.2e7  # circular orbit radii [m]
+DV1 = math.sqrt(MU / R1) * (math.sqrt(2 * R2 / (R1 + R2)) - 1)  # Hohmann burns, vis-viva [m/s]
+DV2 = math.sqrt(MU / R2) * (1 - math.sqrt(2 * R1 / (R1 + R2)))
+BUNDLED = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
+
+HOHMANN = f"""
+[mission]
+name = "hohmann"
+[initial]
+latitude_deg = 0.0
+longitude_deg = 0.0
+altitude_m = {R1 - 6378137.0!r}
+mass_kg = 100.0
+speed = {math.sqrt(MU / R1)!r}
+flight_path_angle_deg = 0.0
+heading_deg = 90.0
+[solver]
+solver = "dopri8"
+rtol = 1e-12
+atol = 1e-9
+t_max = 1.0e5
+[output]
+dt = 0.0
+quantities = []
+[[events]]
+name = "start"
+[events.inputs.earth]
+model = "wgs84"
+omega = 0.0
+[events.inputs.gravity]
+model = "point_mass"
+gm = {MU!r}
+[[events]]
+name = "burn1"
+criteria = [{{ quantity = "time", since = "start", target = 10.0, scale = 10.0 }}]
+delta_v = [2000.0, 0.0, 0.0]
+delta_mass = 1.0
+[[events]]
+name = "climb"
+criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.01, scale = 0.01 }}]
+[[events]]
+name = "burn2"
+criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.0, direction = "falling", scale = 0.01 }}]
+delta_v = [1000.0, 0.0, 0.0]
+[[events]]
+name = "end"
+criteria = [{{ quantity = "time", since = "burn2", target = 100.0, scale = 10.0 }}]
+
+[targeting]
+[[targeting.vary]]
+path = "events.burn1.delta_v[0]"
+scale = 100.0
+[[targeting.vary]]
+path = "events.burn2.delta_v[0]"
+scale = 100.0
+[[targeting.achieve]]
+quantity = "apoapsis_radius"
+event = "burn2"
+side = "minus"
+desired = {R2!r}
+tolerance = 1e-3
+[[targeting.achieve]]
+quantity = "semi_major_axis"
+desired = {R2!r}
+tolerance = 1e-3
+"""
+"""Circle R1 -> circle R2 with two impulsive burns along the velocity (VNB frame): the first 10 s after the
+start, the second at the transfer's apoapsis (the inertial flight-path angle falling through zero, after it has
+climbed through 0.01 rad). Achieved: the transfer's apoapsis radius at t⁻ of the second burn and the final
+semi-major axis, both R2 (to 1 mm), which the vis-viva Hohmann burns DV1, DV2 give exactly."""
+
+
+@pytest.fixture(scope="module")
+def hohmann_spec():
+    return parse_deck(tomllib.loads(HOHMANN))
+
+
+@pytest.fixture(scope="module")
+def hohmann(hohmann_spec):
+    prep = tg.prepare(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting))
+    return prep, tg.solve(prep)
+
+
+def test_hohmann_burns_match_vis_viva(hohmann):
+    """Targeted from (2000, 1000) m/s. Measured: converged in 5 iterations (7 evaluations); burn errors against
+    vis-viva -1.6e-13 and 1.3e-11 relative (the second burn is set by the final semi-major axis, whose
+    sensitivity to it is 8x smaller than the transfer apoapsis' to the first)."""
+    prep, res = hohmann
+    assert prep.mode == "forward"  # two varies, two achieves
+    assert res.converged, res.message
+    assert len(res.iterations) - 1 <= 10
+    np.testing.assert_array_less(np.abs(res.residual), 1.0)
+    rel = res.values / np.array([DV1, DV2]) - 1
+    print(f"Hohmann: {len(res.iterations) - 1} iterations, {res.evaluations} evaluations; burns vs vis-viva {rel}")
+    assert np.all(np.abs(rel) < 4e-11), rel
+
+
+# --- bad input: refused, naming the field, before any compile ---------------------------------------
+
+
+@pytest.fixture
+def nothing_compiles(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("the executive was reached: input errors must come before any compile")
+
+    monkeypatch.setattr(trajectory, "_run", refuse)
+    monkeypatch.setattr(tg, "run_mission", refuse)
+
+
+def _problem(spec, **changes):
+    base = tg.problem_from_deck(spec.targeting)
+    return tg.TargetingProblem(**{**base.__dict__, **changes})
+
+
+@pytest.mark.parametrize("vary, named", [
+    (tg.Vary("events.burn3.delta_v[0]"), "targeting.vary[0].path: events.burn3.delta_v[0]"),
+    (tg.Vary("solver.rtol"), "targeting.vary[0].path: solver.rtol"),
+    (tg.Vary("events.burn1.criteria[0].since"), "targeting.vary[0].path: events.burn1.criteria[0].since"),
+])
+def test_unknown_or_static_path_is_refused(hohmann_spec, nothing_compiles, vary, named):
+    with pytest.raises(InputError) as err:
+        tg.prepare(hohmann_spec, _problem(hohmann_spec, vary=(vary,)))
+    assert named in str(err.value)
+
+
+def test_unknown_achieve_quantity_is_refused(hohmann_spec, nothing_compiles):
+    bad = tg.Achieve("apoapsis_radus", 1.0, 1.0, event="burn2", side="minus")
+    with pytest.raises(InputError, match=r"targeting\.achieve\[1\]\.quantity: unknown achieve quantity "
+                                         r"'apoapsis_radus'.*did you mean 'apoapsis_radius'"):
+        tg.prepare(hohmann_spec, _problem(hohmann_spec, achieve=(tg.problem_from_deck(hohmann_spec.targeting).achieve[0],
+                                                                 bad)))
+
+
+def test_unknown_achieve_event_is_refused(hohmann_spec, nothing_compiles):
+    bad = tg.Achieve("apoapsis_radius", 1.0, 1.0, event="burn9")
+    with pytest.raises(InputError, match=r"targeting\.achieve\[0\]\.event: unknown event 'burn9'"):
+        tg.prepare(hohmann_spec, _problem(hohmann_spec, achieve=(bad,)))
+
+
+def test_bounds_excluding_the_start_are_refused(hohmann_spec, nothing_compiles):
+    vary = (tg.Vary("events.burn1.delta_v[0]", 100.0, lower=2100.0, upper=2500.0),)
+    with pytest.raises(InputError, match=r"targeting\.vary\[0\]: the bounds \[2100.0, 2500.0\] exclude the deck's "
+                                         r"value 2000.0 of events.burn1.delta_v\[0\]"):
+        tg.prepare(hohmann_spec, _problem(hohmann_spec, vary=vary))
+
+
+@pytest.mark.parametrize("section, named", [
+    ({"vary": [{"path": "events.burn1.delta_v[0]", "scale": -1.0}], "achieve": [{}]}, "targeting.vary[0].scale"),
+    ({"vary": [{"path": "x"}], "achieve": [{"quantity": "mass", "desired": 1.0}]}, "targeting.achieve[0].tolerance"),
+    ({"vary": [{"path": "x", "scael": 1.0}], "achieve": []}, "targeting.vary[0].scael"),
+    ({"vary": [{"path": "x"}], "achieve": [{"quantity": "mass", "desired": 1.0, "tolerance": 1.0}],
+      "method": "newtn"}, "targeting.method"),
+])
+def test_bad_targeting_section_is_refused(section, named):
+    with pytest.raises(InputError) as err:
+        tg.problem_from_deck(section)
+    assert str(err.value).startswith(named), str(err.value)
+
+
+# --- the reverse-mode Jacobian: a vary that moves nothing, and forward vs reverse ---------------------
+
+
+@pytest.fixture(scope="module")
+def hohmann_reverse(hohmann_spec):
+    """Three varies (the two burns and the first burn's mass drop, which no achieved quantity depends on: the
+    burns are impulsive velocity changes) for two achieves: the Jacobian by reverse mode."""
+    problem = _problem(hohmann_spec, vary=tg.problem_from_deck(hohmann_spec.targeting).vary
+                       + (tg.Vary("events.burn1.delta_mass", 1.0),))
+    prep = tg.prepare(hohmann_spec, problem)
+    return prep, tg.value_and_jacobian(prep, np.zeros(3))
+
+
+def test_a_vary_with_a_zero_jacobian_column_is_named(hohmann_reverse):
+    prep, (_, jac, _) = hohmann_reverse
+    assert prep.mode == "reverse"
+    assert np.all(jac[:, 2] == 0.0) and np.all(jac[:, :2] != 0.0)
+    with pytest.raises(InputError, match=r"targeting\.vary\[2\]\.path: events\.burn1\.delta_mass does not affect "
+                                         r"any achieved quantity"):
+        tg.solve(prep)
+
+
+FWD_REV_RTOL = 1e-9
+"""jacfwd vs jacrev of the Hohmann residuals at the deck's start, relative per entry. Measured: see the test's
+print (filled in below)."""
+
+
+def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
+    prep_f, _ = hohmann
+    r_f, jac_f, _ = tg.value_and_jacobian(prep_f, np.zeros(2))
+    _, (r_r, jac_r, _) = hohmann_reverse
+    gap = np.abs(jac_f - jac_r[:, :2]) / np.abs(jac_r[:, :2])
+    primal = np.abs(r_f - r_r) * np.asarray(prep_f.compiled.tolerance) / np.asarray(prep_f.compiled.desired)
+    print(f"Hohmann: primal gap (relative) {primal}; jacfwd vs jacrev, relative per entry:\n{gap}")
+    assert np.all(gap < FWD_REV_RTOL), gap
+
+
+# --- the bundled mission, targeted --------------------------------------------------------------------
+
+REFERENCE_RADIUS = 6378137.0  # [m] WGS-84 equatorial radius (apsis altitudes are measured from it)
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    """The bundled deck's [targeting] section solved in Python, then by ``flightsim target --out`` (the same
+    compiled Jacobian: a cache hit), then ``flightsim run`` of the written deck."""
+    import contextlib
+    import io
+    import tempfile
+
+    spec = load_deck(BUNDLED)
+    res = tg.target(spec)
+    out = tempfile.mkdtemp(prefix="flightsim_target_")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc_target = cli.main(["target", str(BUNDLED), "--out", out])
+    target_stdout = buf.getvalue()
+    written = os.path.join(out, "four_stage_targeted.toml")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc_run = cli.main(["run", written, "--out", os.path.join(out, "run"), "--no-figures"])
+    with open(os.path.join(out, "run", "summary.json")) as f:
+        summary = json.load(f)
+    events = {}
+    with open(os.path.join(out, "run", "events.csv")) as f:
+        import csv
+
+        for row in csv.DictReader(f):
+            events[(row["event"], row["side"])] = row
+    return dict(spec=spec, res=res, rc_target=rc_target, target_stdout=target_stdout, written=written,
+                rc_run=rc_run, summary=summary, events=events)
+
+
+def test_bundled_mission_reaches_both_circles(bundled):
+    res = bundled["res"]
+    problem = tg.problem_from_deck(bundled["spec"].targeting)
+    errors = res.achieved - np.array([a.desired for a in problem.achieve])
+    print(f"bundled mission: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} "
+          f"evaluations, compile {res.compile_seconds:.0f} s (load {os.getloadavg()}); achieved - desired: {errors}")
+    assert res.converged and len(res.iterations) - 1 <= 10
+    tol = np.array([a.tolerance for a in problem.achieve])
+    assert np.all(np.abs(errors) <= tol)
+
+
+def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled):
+    """``flightsim target`` converges and writes the deck; ``flightsim run`` of that deck (its own forward-run
+    program, with the output grid) flies to both circles: osculating apsides at t⁺ of E5 and E9 within 1 m of
+    185 km and 20 000 km, and the targeted state quantities reproduced."""
+    assert bundled["rc_target"] == 0, bundled["target_stdout"]
+    assert "status: converged" in bundled["target_stdout"]
+    assert "max|r|" in bundled["target_stdout"]
+    assert bundled["rc_run"] == 0
+    elements = {e["name"]: e["elements_plus"] for e in bundled["summary"]["events"]}
+    apsides = {name: (elements[name]["apoapsis_altitude"] - h, elements[name]["periapsis_altitude"] - h)
+               for name, h in (("E5", 185.0e3), ("E9", 20.0e6))}
+    print(f"flightsim run of the targeted deck: apsis altitude errors [m] {apsides}")
+    for name, (da, dp) in apsides.items():
+        assert abs(da) < 1.0 and abs(dp) < 1.0, (name, da, dp)
+    res = bundled["res"]
+    problem = tg.problem_from_deck(bundled["spec"].targeting)
+    flown = []
+    for a in problem.achieve:
+        row = bundled["events"][(a.event, "t+")]
+        r = np.array([float(row[k]) for k in ("r_x", "r_y", "r_z")])
+        v = np.array([float(row[k]) for k in ("v_x", "v_y", "v_z")])
+        flown.append(float(tg.STATE_QUANTITIES[a.quantity](r, v)))
+    gap = np.array(flown) - res.achieved
+    print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}")
+    assert np.all(np.abs(gap) <= np.array([a.tolerance for a in problem.achieve]))
