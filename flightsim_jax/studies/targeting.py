@@ -44,10 +44,7 @@ from .._checks import InputError, deck_error, did_you_mean
 from .._math.quaternion import safe_norm
 from ..executive.trajectory import SUMMARY, run_mission
 
-try:  # the lead's shared resolver (DESIGN 7, "Addressing")
-    from .paths import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
-except ImportError:  # until it lands on this branch
-    from ._paths_fallback import Resolution, deck_value, resolve, with_deck_value  # noqa: F401
+from .paths import Resolution, deck_value, resolve, with_deck_value
 
 STATE_QUANTITIES = {
     "radius": lambda r, v: safe_norm(r),  # |r| [m], ECI
