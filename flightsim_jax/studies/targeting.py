@@ -261,7 +261,7 @@ def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
             upper[i] = (v.upper - start[i]) / scale[i]
         if not (lower[i] <= 0.0 <= upper[i]):
             raise deck_error(f"targeting.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
-                             f"{start[i]!r} of {v.path}")
+                             f"{float(start[i])!r} of {v.path}")
     events, sides, quantities = [], [], []
     for i, a in enumerate(problem.achieve):
         path = f"targeting.achieve[{i}]"
