@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError, deck_error
+from .._checks import InputError, deck_error, did_you_mean
 from ..executive.trajectory import run_mission
 from . import targeting as tg
 
@@ -122,8 +122,9 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -
     # the achieve checks of targeting (quantity, event, side), with a dummy vary
     names = program.layout.event_names
     for i, a in enumerate(achieves):
-        if a.quantity not in tg.SUMMARY:
-            raise deck_error(f"--of[{i}]", f"unknown quantity {a.quantity!r} (logged: {list(tg.SUMMARY)})")
+        if a.quantity not in tg.QUANTITIES:
+            raise deck_error(f"--of[{i}]", f"unknown quantity {a.quantity!r} (quantities: {list(tg.QUANTITIES)})"
+                             f"{did_you_mean(a.quantity, tg.QUANTITIES)}")
         if a.event != tg.END and a.event not in names:
             raise deck_error(f"--of[{i}]", f"unknown event {a.event!r} (events: {list(names)} or 'end')")
     paths = numeric_paths(spec) if paths is None else list(paths)
