@@ -138,10 +138,11 @@ def main():
     costs = {}
     if args.costs:
         x = jnp.zeros(n)
+        jacs = {}
         for mode in ("forward", "reverse"):
             prep_m = tg.Prepared(prep.spec, prep.program, prep.problem, prep.compiled, prep.lower, prep.upper, mode)
             t = time.perf_counter()
-            tg.value_and_jacobian(prep_m, x)
+            jacs[mode] = tg.value_and_jacobian(prep_m, x)[1]
             c = time.perf_counter() - t
             times = []
             for _ in range(3):
@@ -156,6 +157,12 @@ def main():
             times.append(time.perf_counter() - t)
         fwd = statistics.median(times)
         costs["forward_run_s"] = fwd
+        jf, jr = jacs["forward"], jacs["reverse"]
+        nz = jr != 0.0
+        gap = np.abs(jf - jr)[nz] / np.abs(jr)[nz]
+        costs["jacfwd_vs_jacrev_max_relative"] = float(gap.max())
+        print(f"jacfwd vs jacrev at the deck's values, relative per nonzero entry: max {gap.max():.3g}, median "
+              f"{np.median(gap):.3g}; structural zeros equal: {bool(np.array_equal(jf == 0, jr == 0))}")
         print(f"\none forward run {fwd * 1e3:.0f} ms; jacfwd ({n} tangents) {costs['forward']['run_s'] * 1e3:.0f} ms = "
               f"{costs['forward']['run_s'] / fwd:.1f} forward runs (target <= {n + 1}), compile "
               f"{costs['forward']['compile_s']:.0f} s; jacrev ({m} rows) {costs['reverse']['run_s'] * 1e3:.0f} ms = "
