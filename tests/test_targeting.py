@@ -353,7 +353,7 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     """Every numeric input of the Hohmann deck, one reverse-mode pass per output (the final semi-major axis and
     the radius at the second burn). Checked against vis-viva: after an impulsive burn at radius r to speed v,
     a = 1 / (2/r - v^2/mu), so da/dv = 2 v a^2 / mu; the radius at the second burn does not depend on it, and
-    neither output on the mass drop. Measured: 3.3e-11 relative (see the print)."""
+    neither output on the mass drop."""
     from flightsim_jax.studies import sensitivity as sens
 
     t = sens.sensitivities(hohmann_spec, ("semi_major_axis@end", "radius@burn2-"))
@@ -367,8 +367,9 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     assert abs(rel) < SENSITIVITY_RTOL
     assert t.jac[1, j] == 0.0
     assert np.all(t.jac[:, paths.index("events.burn1.delta_mass")] == 0.0)
-    assert paths[t.ranking()[0]] in ("events.burn1.delta_v[0]", "initial.speed", "initial.altitude_m")
+    assert paths[t.ranking()[0]] == "initial.speed"  # a 1 % faster start moves both outputs most
 
 
-SENSITIVITY_RTOL = 1e-9
-"""da/d(second burn) by reverse mode against vis-viva, relative (placeholder until measured)."""
+SENSITIVITY_RTOL = 6e-15
+"""da/d(second burn) by reverse mode against vis-viva, relative. Measured: -1.8e-15 (the burn acts on the final
+state through the state jump alone: the derivative of the logged elements at the jump, exact to rounding)."""

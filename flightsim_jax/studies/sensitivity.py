@@ -5,7 +5,7 @@ state jumps, each array element on its own) is named by its deck path and resolv
 it feeds; the chosen quantities (an event's t⁻/t⁺ summary, or the end of flight, as in targeting) are then
 differentiated w.r.t. all of them at once by reverse mode (``jax.jacrev``: one backward pass per output
 quantity, whatever the number of inputs). Rows are ranked by the largest effect of a 1 % change of the input
-(``0.01 |x| |dq/dx|``; for an input whose deck value is 0, ``0.01 |dq/dx|`` per unit).
+(``0.01 |x| |dq/dx|``); inputs whose deck value is 0 have no relative scale and follow, ranked by |dq/dx|.
 """
 
 import csv
@@ -82,15 +82,25 @@ class SensitivityTable:
     derivative_seconds: float
 
     def effect(self) -> np.ndarray:
-        """Change of each output for a 1 % change of each input (per unit where the input is 0), (m, n)."""
-        per = np.where(self.values != 0.0, 0.01 * np.abs(self.values), 0.01)
+        """Change of each output for a 1 % change of each input, (m, n); nan for an input whose deck value is 0
+        (no relative scale: only its derivative is reported)."""
+        per = np.where(self.values != 0.0, 0.01 * np.abs(self.values), np.nan)
         return self.jac * per[None, :]
 
     def ranking(self) -> np.ndarray:
-        """Input indices, largest effect first (max over outputs of the effect relative to that output's largest)."""
-        eff = np.abs(self.effect())
-        norm = eff / np.maximum(eff.max(axis=1, keepdims=True), 1e-300)
-        return np.argsort(-norm.max(axis=0), kind="stable")
+        """Input indices: those with a nonzero deck value by their 1 % effect, largest first (the max over outputs
+        of the effect relative to that output's largest), then those whose value is 0 by |derivative| (relative
+        likewise)."""
+        def order(mat, cols):
+            if not cols.size:
+                return cols
+            a = np.abs(mat[:, cols])
+            norm = a / np.maximum(a.max(axis=1, keepdims=True), 1e-300)
+            return cols[np.argsort(-norm.max(axis=0), kind="stable")]
+
+        nonzero = np.flatnonzero(self.values != 0.0)
+        zero = np.flatnonzero(self.values == 0.0)
+        return np.concatenate([order(self.effect(), nonzero), order(self.jac, zero)])
 
 
 class _Outputs(eqx.Module):
@@ -166,7 +176,8 @@ def format_table(t: SensitivityTable, top=25) -> str:
     eff = t.effect()
     for rank, j in enumerate(t.ranking()[:top], 1):
         lines.append(f"{rank:>4}  {t.paths[j]:<44}{t.values[j]:>14.6g}" + "".join(
-            f"{t.jac[i, j]:>34.6e}{eff[i, j]:>12.3e}" for i in range(len(t.outputs))))
+            f"{t.jac[i, j]:>34.6e}" + (f"{eff[i, j]:>12.3e}" if np.isfinite(eff[i, j]) else f"{'(value 0)':>12}")
+            for i in range(len(t.outputs))))
     if t.skipped:
         lines.append(f"\n{len(t.skipped)} deck values are not study inputs (refused by the resolver):")
         lines.extend(f"  {p}: {why}" for p, why in t.skipped)
