@@ -129,12 +129,12 @@ def input_names(resolution: Resolution) -> tuple:
     return tuple(out)
 
 
-def flow_jacobian(program: Program, resolution: Resolution, quantities: Sequence[str] = SUMMARY):
-    """``(nominal outputs, d outputs / d inputs)`` at the deck's values, in one compiled forward-mode call
-    (inputs flattened in the order of :func:`input_names`)."""
+def outputs_function(program: Program, resolution: Resolution, quantities: Sequence[str] = SUMMARY):
+    """``x -> (outputs, outputs)``: the mission's :func:`mission_outputs` as a function of the resolved inputs
+    flattened in the order of :func:`input_names` (deck units), flown with ``diffrax.ForwardMode`` so that
+    ``jax.jacfwd(..., has_aux=True)`` of it gives the Jacobian and the nominal outputs in one call."""
     shapes = resolution.shapes
     sizes = [int(np.prod(s)) for s in shapes]
-    x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
 
     def outputs(x):
         values, start = [], 0
@@ -145,7 +145,15 @@ def flow_jacobian(program: Program, resolution: Resolution, quantities: Sequence
         y = mission_outputs(p, run_mission(p, adjoint=diffrax.ForwardMode()), quantities)
         return y, y
 
-    jac, nominal = jax.jit(jax.jacfwd(outputs, has_aux=True))(jnp.asarray(x0))
+    return outputs
+
+
+def flow_jacobian(program: Program, resolution: Resolution, quantities: Sequence[str] = SUMMARY):
+    """``(nominal outputs, d outputs / d inputs)`` at the deck's values, in one compiled forward-mode call
+    (inputs flattened in the order of :func:`input_names`)."""
+    x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
+    jac, nominal = jax.jit(jax.jacfwd(outputs_function(program, resolution, quantities), has_aux=True))(
+        jnp.asarray(x0))
     return np.asarray(nominal), np.asarray(jac)
 
 
