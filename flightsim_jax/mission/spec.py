@@ -96,3 +96,4 @@ class MissionSpec:
     solver: SolverSpec = field(default_factory=SolverSpec)
     description: str = ""
     dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission
+    targeting: dict | None = None  # the deck's [targeting] table, as given (flightsim_jax.studies.targeting reads it)
