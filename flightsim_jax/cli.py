@@ -1,6 +1,7 @@
 """Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK``, ``flightsim checkcases``,
 ``flightsim montecarlo DECK --samples N [--chunk B] [--seed S] [--out DIR]``, ``flightsim montecarlo report DIR``,
 ``flightsim montecarlo rerun DIR --sample I``,
+``flightsim lincov DECK [--of OUTPUT ...] [--out DIR]``,
 ``flightsim target DECK [--out DIR]``, ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``); ``run``
@@ -207,6 +208,42 @@ def cmd_sensitivity(args) -> int:
     return 0
 
 
+def cmd_lincov(args) -> int:
+    """Linear covariance of the deck's [[dispersions]]: event times and final orbit (1σ), CSV of every output."""
+    import csv
+    import os
+    from pathlib import Path
+
+    import numpy as np
+
+    from .mission.deck import load_deck
+    from .studies.lincov import deck_lincov, default_report_names
+
+    spec = load_deck(_deck_path(args.deck))
+    t0 = time.perf_counter()
+    print(f"LinCov: deck {spec.name!r}, {len(spec.dispersions)} dispersions; resolving, compiling the Jacobian …",
+          flush=True)
+    lc, mean = deck_lincov(spec)
+    print(f"{len(lc.input_names)} inputs, {len(lc.names)} outputs in {time.perf_counter() - t0:.1f} s "
+          f"(load {os.getloadavg()[0]:.1f})\n")
+    names = args.of or [n for n in default_report_names([e.name for e in spec.events]) if n in lc.names]
+    print(lc.table(names))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with np.errstate(invalid="ignore"):  # NaN rows: outputs not differentiable at the nominal
+            shifted = lc.nominal + lc.jacobian @ (mean - lc.input_nominal)
+        variance = np.diag(lc.cov)
+        with open(out / "lincov.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["output", "nominal", "mean_first_order", "sigma"])
+            for i, name in enumerate(lc.names):
+                w.writerow([name, repr(float(lc.nominal[i])), repr(float(shifted[i])),
+                            repr(float(np.sqrt(variance[i])))])
+        print(f"\nwrote {out / 'lincov.csv'}")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) >= 2 and argv[0] == "montecarlo" and argv[1] in ("report", "rerun"):
@@ -248,6 +285,13 @@ def main(argv=None) -> int:
                      "(default DIR/sample-I)")
     mcx.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     mcx.set_defaults(func=cmd_montecarlo_rerun)
+    lcv = sub.add_parser("lincov", help="linear covariance of the deck's [[dispersions]] (Jacobian through the events)")
+    lcv.add_argument("deck", help="TOML mission deck (or the name of a bundled deck)")
+    lcv.add_argument("--of", action="append", metavar="OUTPUT",
+                     help="an output to print, e.g. E5.plus.periapsis_altitude (repeatable; default: event times "
+                          "and final elements)")
+    lcv.add_argument("--out", help="directory for lincov.csv (every output: nominal, first-order mean, 1 sigma)")
+    lcv.set_defaults(func=cmd_lincov)
     tgt = sub.add_parser("target", help="solve the deck's [targeting] section (vary / achieve)")
     tgt.add_argument("deck", help="TOML mission deck with a [targeting] section")
     tgt.add_argument("--out", help="directory for the targeted deck (DECK_targeted.toml)")

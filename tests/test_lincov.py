@@ -16,7 +16,10 @@ import pytest
 from flightsim_jax.executive.trajectory import run_mission
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
-from flightsim_jax.studies.lincov import lincov, mission_outputs, output_names
+from flightsim_jax.cli import main
+from flightsim_jax.studies.dispersions import (Choice, GaussMarkovProfile, LogNormal, MultivariateNormal,
+                                               Normal, TruncatedNormal, Uniform, draw, prepare)
+from flightsim_jax.studies.lincov import deck_lincov, dispersion_moments, lincov, mission_outputs, output_names
 from flightsim_jax.studies.paths import resolve
 
 DECK = Path(__file__).parent / "data" / "burn_to_apoapsis.toml"
@@ -32,8 +35,11 @@ N_SAMPLES = 64
 def study():
     spec = load_deck(DECK)
     program = build_mission(spec)
+    lc, mean = deck_lincov(spec, program=program)  # the deck's [[dispersions]]: the inputs and sigmas above
+    assert lc.paths == PATHS
+    np.testing.assert_allclose(np.sqrt(np.diag(lc.input_cov)), SIGMA, rtol=1e-15)
+    np.testing.assert_array_equal(mean, lc.input_nominal)
     resolution = resolve(spec, PATHS)
-    lc = lincov(spec, PATHS, SIGMA, resolution=resolution, program=program)
     rng = np.random.default_rng(1)
     x = lc.input_nominal + rng.standard_normal((N_SAMPLES, len(PATHS))) * SIGMA
 
@@ -79,3 +85,44 @@ def test_a_bad_covariance_is_refused(study):
         lincov(spec, PATHS, np.ones(3))
     with pytest.raises(ValueError, match="positive semi-definite"):
         lincov(spec, PATHS, -np.eye(4))
+
+
+def test_the_command_line_prints_the_same_sigmas(study, tmp_path, capsys):
+    """``flightsim lincov`` on the same deck (the compiled Jacobian is shared with the fixture's)."""
+    lc, _, _ = study
+    assert main(["lincov", str(DECK), "--of", "MECO.time", "--of", "final.periapsis_altitude",
+                 "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    for name in ("MECO.time", "final.periapsis_altitude"):
+        line = next(ln for ln in text.splitlines() if ln.startswith(name))
+        assert float(line.split()[2]) == pytest.approx(lc.sigma(name), rel=1e-5)  # printed to 6 digits
+    rows = (tmp_path / "lincov.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(lc.names)
+
+
+def test_dispersion_moments_match_their_sampled_moments():
+    """The exact input moments LinCov uses, per distribution and mode, against 1e5 draws of the sampler the
+    Monte Carlo uses (sampling error of a variance ~ sqrt(2 / n) = 0.45 %; bound 2 %, means at 5 standard
+    errors)."""
+    spec = load_deck(DECK)
+    dispersions = (
+        Normal("events.IGN.propulsion.thrust_vac", sigma=0.01, mean=0.002),
+        Uniform("events.IGN.propulsion.isp_vac", mode="offset", low=-2.0, high=1.0),
+        TruncatedNormal("events.IGN.guidance.pitch_deg", mode="offset", sigma=0.3, lower_sigma=-1.0, upper_sigma=2.0),
+        LogNormal("events.MECO.criteria[0].target", sigma=0.05, mu=0.01),
+        Choice("events.IGN.guidance.yaw_deg", mode="value", choices=(89.0, 90.0, 92.0), weights=(1.0, 2.0, 1.0)),
+        MultivariateNormal(("events.IGN.mass.dry_masses", "events.IGN.mass.payload_mass"), sigmas=(0.01, 0.02),
+                           correlation=((1.0, 0.6), (0.6, 1.0))),
+        Normal("events.IGN.mass.propellant_masses", sigma=0.003, shared=True),
+        Normal("initial.altitude_m", mode="offset", sigma=50.0),
+    )
+    dset = prepare(spec, dispersions)
+    mean, cov = dispersion_moments(dset)
+    n = 100_000
+    samples = np.concatenate([np.reshape(np.asarray(v), (n, -1)) for v in draw(dset, 3, np.arange(n))], axis=1)
+    sd = np.sqrt(np.diag(cov))
+    assert np.all(np.abs(samples.mean(0) - mean) <= 5 * sd / np.sqrt(n) + 1e-12 * np.abs(mean))
+    np.testing.assert_allclose(np.std(samples, axis=0, ddof=1), sd, rtol=2e-2)
+    i, j = dset.paths.index("events.IGN.mass.dry_masses"), dset.paths.index("events.IGN.mass.payload_mass")
+    corr = np.corrcoef(samples[:, [i, j]].T)[0, 1]
+    assert corr == pytest.approx(cov[i, j] / (sd[i] * sd[j]), abs=0.01)

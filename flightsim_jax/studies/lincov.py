@@ -20,10 +20,12 @@ import dataclasses
 from collections.abc import Sequence
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._checks import InputError
 from ..executive.program import Program
 from ..executive.trajectory import SUMMARY, MissionResult, run_mission
 from ..mission.spec import MissionSpec
@@ -89,7 +91,10 @@ class LinCov:
 
     @property
     def cov(self) -> np.ndarray:
-        return self.jacobian @ self.input_cov @ self.jacobian.T
+        """``J Σ Jᵀ``; rows of outputs not differentiable at the nominal (NaN derivatives, e.g. the inclination
+        of an equatorial orbit, arccos at 1) are NaN."""
+        with np.errstate(invalid="ignore"):
+            return self.jacobian @ self.input_cov @ self.jacobian.T
 
     def index(self, name: str) -> int:
         try:
@@ -101,7 +106,8 @@ class LinCov:
     def sigma(self, name: str) -> float:
         """1σ of output ``name`` [its units]."""
         i = self.index(name)
-        return float(np.sqrt(self.jacobian[i] @ self.input_cov @ self.jacobian[i]))
+        with np.errstate(invalid="ignore"):
+            return float(np.sqrt(self.jacobian[i] @ self.input_cov @ self.jacobian[i]))
 
     def covariance(self, names: Sequence[str]) -> np.ndarray:
         """Covariance of the outputs ``names`` (e.g. an event's t⁺ position and velocity)."""
@@ -115,7 +121,8 @@ class LinCov:
             i = self.index(name)
             share = self.jacobian[i] * np.sqrt(np.diag(self.input_cov))
             top = int(np.nanargmax(np.abs(share))) if np.any(np.isfinite(share)) else 0
-            note = "" if np.isfinite(self.nominal[i]) else "  (event did not fire at the nominal)"
+            note = ("  (event did not fire at the nominal)" if not np.isfinite(self.nominal[i]) else
+                    "  (not differentiable at the nominal)" if not np.all(np.isfinite(self.jacobian[i])) else "")
             lines.append(f"{name:<36} {self.nominal[i]:>16.6g} {self.sigma(name):>14.6g}  {self.input_names[top]}{note}")
         return "\n".join(lines)
 
@@ -152,9 +159,14 @@ def flow_jacobian(program: Program, resolution: Resolution, quantities: Sequence
     """``(nominal outputs, d outputs / d inputs)`` at the deck's values, in one compiled forward-mode call
     (inputs flattened in the order of :func:`input_names`)."""
     x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
-    jac, nominal = jax.jit(jax.jacfwd(outputs_function(program, resolution, quantities), has_aux=True))(
-        jnp.asarray(x0))
+    jac, nominal = _flow_jacobian(program, resolution, tuple(quantities), jnp.asarray(x0))
     return np.asarray(nominal), np.asarray(jac)
+
+
+@eqx.filter_jit
+def _flow_jacobian(program, resolution, quantities, x0):
+    """Compiled once per program structure and resolution (a study and the command line share it)."""
+    return jax.jacfwd(outputs_function(program, resolution, quantities), has_aux=True)(x0)
 
 
 def lincov(spec: MissionSpec, paths: Sequence[str], input_cov, *, quantities: Sequence[str] = SUMMARY,
@@ -176,3 +188,86 @@ def lincov(spec: MissionSpec, paths: Sequence[str], input_cov, *, quantities: Se
     nominal, jac = flow_jacobian(program, resolution, quantities)
     x0 = np.concatenate([v.reshape(-1) for v in resolution.nominal_values()])
     return LinCov(resolution.paths, names, x0, cov, output_names(program.layout.event_names, quantities), nominal, jac)
+
+
+# --- the deck's dispersions as an input covariance ---------------------------------------------------
+
+
+def _perturbation_moments(d):
+    """Mean and variance of a single-path dispersion's perturbation ``x`` (its mode's units): the factor itself
+    for a log-normal."""
+    from scipy import stats
+
+    from .dispersions import Choice, LogNormal, Normal, TruncatedNormal, Uniform
+
+    if isinstance(d, Normal):
+        return d.mean, d.sigma ** 2
+    if isinstance(d, Uniform):
+        return 0.5 * (d.low + d.high), (d.high - d.low) ** 2 / 12.0
+    if isinstance(d, TruncatedNormal):
+        z = stats.truncnorm(d.lower_sigma, d.upper_sigma)
+        return d.mean + d.sigma * z.mean(), d.sigma ** 2 * z.var()
+    if isinstance(d, LogNormal):
+        return np.exp(d.mu + d.sigma ** 2 / 2), (np.exp(d.sigma ** 2) - 1.0) * np.exp(2 * d.mu + d.sigma ** 2)
+    if isinstance(d, Choice):
+        p, c = d.probabilities(), np.asarray(d.choices)
+        mean = float(p @ c)
+        return mean, float(p @ (c - mean) ** 2)
+    raise TypeError(f"no moments for {type(d).__name__}")
+
+
+def dispersion_moments(dset) -> tuple:
+    """``(mean, covariance)`` of the dispersed inputs of a :class:`~flightsim_jax.studies.dispersions.DispersionSet`
+    (deck units, flattened in the order of its ``paths``), from each distribution's exact moments and mode:
+    ``offset`` v = v0 + x, ``scale`` v = v0 (1 + x) (a log-normal: v = v0 f), ``value`` v = x; an array input's
+    elements are independent, or fully correlated when ``shared``."""
+    from .dispersions import GaussMarkovProfile, LogNormal, MultivariateNormal
+
+    blocks, means = [], []
+    for d, (a, b), extra in zip(dset.dispersions, dset.slices, dset.extra):
+        v0 = np.concatenate([np.reshape(np.asarray(v, dtype=float), -1) for v in dset.nominal[a:b]])
+        if isinstance(d, (MultivariateNormal, GaussMarkovProfile)):
+            factor = np.asarray(extra)
+            cov_x = factor @ factor.T
+            mean_x = np.asarray(d.means) if isinstance(d, MultivariateNormal) else np.zeros(v0.size)
+        else:
+            m, var = _perturbation_moments(d)
+            mean_x = np.full(v0.size, m)
+            cov_x = var * (np.ones((v0.size, v0.size)) if d.shared else np.eye(v0.size))
+        if d.mode == "offset":
+            mean, cov = v0 + mean_x, cov_x
+        elif d.mode == "value":
+            mean, cov = mean_x, cov_x
+        else:
+            mean = v0 * mean_x if isinstance(d, LogNormal) else v0 * (1.0 + mean_x)
+            cov = v0[:, None] * cov_x * v0[None, :]
+        means.append(mean)
+        blocks.append(cov)
+    n = sum(len(m) for m in means)
+    cov, i = np.zeros((n, n)), 0
+    for block in blocks:
+        cov[i:i + len(block), i:i + len(block)] = block
+        i += len(block)
+    return np.concatenate(means), cov
+
+
+def deck_lincov(spec: MissionSpec, *, quantities: Sequence[str] = SUMMARY, program: Program | None = None) -> tuple:
+    """LinCov of the deck's own ``[[dispersions]]``: ``(LinCov, input mean)``, the covariance from each
+    distribution's exact moments (:func:`dispersion_moments`), linearised at the deck's values. The output mean
+    to first order is ``lc.nominal + lc.jacobian @ (mean - lc.input_nominal)`` (nonzero for a biased or skewed
+    distribution)."""
+    from .dispersions import prepare
+
+    if not spec.dispersions:
+        raise InputError("dispersions: missing (the deck has no [[dispersions]] to propagate)", field="dispersions",
+                         problem="missing")
+    dset = prepare(spec, program=program)
+    mean, cov = dispersion_moments(dset)
+    return lincov(spec, dset.paths, cov, quantities=quantities, resolution=dset.resolution, program=program), mean
+
+
+def default_report_names(event_names: Sequence[str]) -> tuple:
+    """What ``flightsim lincov`` prints: every event's time, then the final orbit."""
+    return tuple(f"{e}.time" for e in event_names) + tuple(
+        f"final.{q}" for q in ("semi_major_axis", "eccentricity", "inclination", "apoapsis_altitude",
+                               "periapsis_altitude"))
