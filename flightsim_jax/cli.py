@@ -1,6 +1,8 @@
 """Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK``, ``flightsim checkcases``,
 ``flightsim montecarlo DECK --samples N [--chunk B] [--seed S] [--out DIR]``, ``flightsim montecarlo report DIR``,
-``flightsim montecarlo rerun DIR --sample I``.
+``flightsim montecarlo rerun DIR --sample I``,
+``flightsim lincov DECK [--of OUTPUT ...] [--out DIR]``,
+``flightsim target DECK [--out DIR]``, ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``); ``run``
 ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies.
@@ -147,6 +149,107 @@ def _final_elements(program, result):
     return {f"final.{k}": v for k, v in e.items()}
 
 
+def cmd_target(args) -> int:
+    """Target the deck's ``[targeting]`` section; print the iteration table; write the targeted deck."""
+    import os
+    from pathlib import Path
+
+    from .mission.deck import load_deck
+    from .studies import targeting as tg
+
+    deck = Path(args.deck)
+    spec = load_deck(deck)
+    if spec.targeting is None:
+        raise InputError(f"{deck}: targeting: missing (the deck has no [targeting] section)")
+    t0 = time.perf_counter()
+    prep = tg.prepare(spec, tg.problem_from_deck(spec.targeting))
+    print(f"mission {spec.name!r}: {len(prep.paths)} varies, {len(prep.labels)} achieves, "
+          f"{prep.problem.method}, Jacobian by {'jacfwd' if prep.mode == 'forward' else 'jacrev'} "
+          f"— prepared in {time.perf_counter() - t0:.1f} s")
+    print("compiling the residual and its Jacobian (the first row's time includes it) …", flush=True)
+    first = [True]
+
+    def show(it):
+        print(tg.format_iteration(it, prep.labels, header=first[0]), flush=True)
+        first[0] = False
+
+    res = tg.solve(prep, callback=show)
+    print(f"\nstatus: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} mission "
+          f"evaluations (each with its Jacobian); compile + first evaluation {res.compile_seconds:.1f} s; "
+          f"load {os.getloadavg()[0]:.1f}")
+    print(f"\n{'vary':<40}{'start':>22}{'targeted':>22}")
+    for p, a, b in zip(res.paths, prep.compiled.start, res.values):
+        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+    print(f"\n{'achieve':<32}{'desired':>20}{'achieved':>22}{'error':>14}{'tolerance':>12}")
+    for a, v in zip(prep.problem.achieve, res.achieved):
+        print(f"{a.label:<32}{a.desired:>20.12g}{float(v):>22.12g}{float(v) - a.desired:>14.3e}{a.tolerance:>12.3g}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        written = out / f"{deck.stem}_targeted.toml"
+        written.write_text(tg.targeted_deck_text(deck.read_text(), spec, res))
+        print(f"\nwrote {written} (the deck with the targeted values)")
+    return 0 if res.converged else 4
+
+
+def cmd_sensitivity(args) -> int:
+    """Derivatives of final quantities w.r.t. the deck's numeric inputs: ranked table and CSV."""
+    import os
+    from pathlib import Path
+
+    from .mission.deck import load_deck
+    from .studies import sensitivity as sens
+
+    spec = load_deck(args.deck)
+    t0 = time.perf_counter()
+    table = sens.sensitivities(spec, args.of or sens.DEFAULT_OUTPUTS, progress=lambda m: print(m, flush=True))
+    print(f"done in {time.perf_counter() - t0:.1f} s (load {os.getloadavg()[0]:.1f})\n")
+    print(sens.format_table(table, top=args.top))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / "sensitivity.csv"
+        sens.write_csv(path, table)
+        print(f"\nwrote {path}")
+    return 0
+
+
+def cmd_lincov(args) -> int:
+    """Linear covariance of the deck's [[dispersions]]: event times and final orbit (1σ), CSV of every output."""
+    import csv
+    import os
+    from pathlib import Path
+
+    import numpy as np
+
+    from .mission.deck import load_deck
+    from .studies.lincov import deck_lincov, default_report_names
+
+    spec = load_deck(_deck_path(args.deck))
+    t0 = time.perf_counter()
+    print(f"LinCov: deck {spec.name!r}, {len(spec.dispersions)} dispersions; resolving, compiling the Jacobian …",
+          flush=True)
+    lc, mean = deck_lincov(spec)
+    print(f"{len(lc.input_names)} inputs, {len(lc.names)} outputs in {time.perf_counter() - t0:.1f} s "
+          f"(load {os.getloadavg()[0]:.1f})\n")
+    names = args.of or [n for n in default_report_names([e.name for e in spec.events]) if n in lc.names]
+    print(lc.table(names))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with np.errstate(invalid="ignore"):  # NaN rows: outputs not differentiable at the nominal
+            shifted = lc.nominal + lc.jacobian @ (mean - lc.input_nominal)
+        variance = np.diag(lc.cov)
+        with open(out / "lincov.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["output", "nominal", "mean_first_order", "sigma"])
+            for i, name in enumerate(lc.names):
+                w.writerow([name, repr(float(lc.nominal[i])), repr(float(shifted[i])),
+                            repr(float(np.sqrt(variance[i])))])
+        print(f"\nwrote {out / 'lincov.csv'}")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) >= 2 and argv[0] == "montecarlo" and argv[1] in ("report", "rerun"):
@@ -188,6 +291,25 @@ def main(argv=None) -> int:
                      "(default DIR/sample-I)")
     mcx.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     mcx.set_defaults(func=cmd_montecarlo_rerun)
+    lcv = sub.add_parser("lincov", help="linear covariance of the deck's [[dispersions]] (Jacobian through the events)")
+    lcv.add_argument("deck", help="TOML mission deck (or the name of a bundled deck)")
+    lcv.add_argument("--of", action="append", metavar="OUTPUT",
+                     help="an output to print, e.g. E5.plus.periapsis_altitude (repeatable; default: event times "
+                          "and final elements)")
+    lcv.add_argument("--out", help="directory for lincov.csv (every output: nominal, first-order mean, 1 sigma)")
+    lcv.set_defaults(func=cmd_lincov)
+    tgt = sub.add_parser("target", help="solve the deck's [targeting] section (vary / achieve)")
+    tgt.add_argument("deck", help="TOML mission deck with a [targeting] section")
+    tgt.add_argument("--out", help="directory for the targeted deck (DECK_targeted.toml)")
+    tgt.set_defaults(func=cmd_target)
+    sen = sub.add_parser("sensitivity", help="derivatives of final quantities w.r.t. every numeric deck input")
+    sen.add_argument("deck", help="TOML mission deck")
+    sen.add_argument("--of", action="append", metavar="QUANTITY@EVENT",
+                     help="a logged quantity at an event's t+ (E9), t- (E9-) or the end (end); repeatable "
+                          "(default: apoapsis_altitude@end, periapsis_altitude@end)")
+    sen.add_argument("--top", type=int, default=25, help="rows of the ranked table to print (default 25)")
+    sen.add_argument("--out", help="directory for sensitivity.csv (every row)")
+    sen.set_defaults(func=cmd_sensitivity)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
