@@ -107,9 +107,16 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_montecarlo_report(args) -> int:
+    from pathlib import Path
+
     from .studies.statistics import report
 
     print(report(args.dir))
+    if args.figures:
+        from .studies.plots import write_figures
+
+        files = write_figures(args.dir, Path(args.dir) / "figures", event=args.event)
+        print("\nwrote " + ", ".join(str(f) for f in files))
     return 0
 
 
@@ -282,6 +289,9 @@ def main(argv=None) -> int:
     mc.set_defaults(func=cmd_montecarlo)
     mcr = sub.add_parser("montecarlo-report", help="statistics of a study directory (= montecarlo report DIR)")
     mcr.add_argument("dir", help="study directory")
+    mcr.add_argument("--figures", action="store_true", help="also write DIR/figures/*.png (histograms, scatter "
+                     "matrix, apsis and ground ellipses; the plot extra)")
+    mcr.add_argument("--event", help="event of the ellipses (default: the last with both apsides logged)")
     mcr.set_defaults(func=cmd_montecarlo_report)
     mcx = sub.add_parser("montecarlo-rerun", help="re-fly one sample of a study with its time history (= montecarlo "
                          "rerun DIR --sample I)")
