@@ -1,5 +1,53 @@
-"""Test configuration: float64 everywhere, before any test module builds an array."""
+"""Test configuration: float64 everywhere, before any test module builds an array; a persistent compilation cache
+shared by the test processes; the costliest files scheduled first.
 
-import jax
+**Compilation cache.** Several files compile the same programs (the bundled mission in ``test_mission.py``,
+``test_guided_ascent.py``, the notebook's kernel, ...), and under ``pytest -n 2 --dist loadfile`` they run in
+different processes, which share nothing in memory. JAX's persistent cache shares the executables through a
+directory (``.pytest_cache/jax``, or ``$FLIGHTSIM_TEST_JAX_CACHE``; set it to an empty string to turn the cache
+off). JAX writes no entry for a program that holds a host callback, and equinox's runtime checks (``error_if``,
+inside diffrax: the sign of ``dt0``, the save times lying in ``[t0, t1]``) are host callbacks on CPU unless
+``EQX_ON_ERROR=nan`` (DESIGN 7), so the tests run with it: a failed check then returns NaN instead of raising.
+No test expects such a runtime error (bad input is refused by :class:`~flightsim_jax.InputError` before any
+compile, and the executive runs its solves with ``throw=False`` and reports a status); a check that did fire
+would surface as NaN in the results, which the tests' assertions do not pass. Both are exported to the
+environment, so that subprocesses (the notebook's kernel) use them too.
+
+**Order.** ``--dist loadfile`` hands whole files to the workers in collection order; the files that take longest
+(measured, see the list) go first so that the two workers end together.
+"""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+_CACHE = os.environ.setdefault("FLIGHTSIM_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".pytest_cache"
+                                                                / "jax"))
+if _CACHE:
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+if _CACHE:
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+
+SLOWEST_FIRST = (
+    "test_mission_gradients.py",
+    "test_mission.py",
+    "test_gradients.py",
+    "test_notebook.py",
+    "test_guided_ascent.py",
+    "test_deck_fuzz.py",
+    "test_executive.py",
+    "test_ascent_guidance.py",
+    "test_cli.py",
+    "test_decks.py",
+    "test_executive_loose_ends.py",
+)
+"""Test files by decreasing wall time (``pytest --durations``, one process), the rest after them in name order."""
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: keeps the order inside a file
