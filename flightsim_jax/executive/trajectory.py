@@ -1,7 +1,8 @@
 """The trajectory executive: phases chained by event-terminated solves (DESIGN 4).
 
-One compiled program per mission structure: a ``lax.scan`` over N-1 event slots (the first event starts
-the trajectory), each slot one trajectory phase, in the seed's order:
+One compiled program per mission structure: a ``lax.scan`` over N event slots, each slot one trajectory phase
+and the event that ends it, in the seed's order (slot 0 is the first event, which starts the trajectory: its
+phase has zero length):
 
 1. **phase solve** (:func:`_phase_solve`): one ``diffeqsolve`` of the table-driven vector field, ended by
    the single real-valued criterion ``min`` over the monitored events' normalised criteria, root-found by
@@ -12,6 +13,11 @@ the trajectory), each slot one trajectory phase, in the seed's order:
 3. **t⁰ update** (:func:`_apply_event`): state jumps and the event's inputs
    (``params = where(mask[k], table[k], params)``);
 4. **logging**: t⁻ (the state ending the phase) and t⁺ (the state starting the next) with their summaries.
+
+Steps 2-4 share one evaluation of the vector field (:func:`_event_instants`). Compile time is set by how many
+copies of the vector field the program holds (XLA inlines every call): one in the Runge-Kutta stages, three
+pruned ones in the event criterion (initial value, step end, root finding), one at the events, one for the
+output grid (``benchmarks/profile_compile.py`` measures them).
 
 Different samples of a ``vmap`` batch may take different event paths without recompiling.
 """
@@ -262,6 +268,44 @@ def _ref_update(program: Program, values, index, ref_values, ref_set):
     return jnp.where(hit, values, ref_values), ref_set | hit
 
 
+def _event_instants(program: Program, first, t_e, y_minus, models, sol, monitored, trivial, done, ref_values,
+                    ref_set):
+    """Steps 2-4 at the event that ends a slot's phase: t⁻, event selection, t⁰, t⁺.
+
+    t⁻ and t⁺ each need one evaluation of the vector field (outputs, criteria, summary), and t⁺ depends on t⁻
+    (the event selected there, the acting attitude). Both run through *one* evaluation inside a ``lax.scan`` of
+    length 2 (pass 0: t⁻, then selection and t⁰; pass 1: t⁺), so the compiled program holds one copy of the
+    vector field here instead of two: XLA inlines every call, and each copy costs compile time. The arithmetic
+    is the same as two separate calls.
+
+    Slot 0 is the first event: its phase has zero length, it fires by definition, and its inputs are already in
+    ``program.models``, so its t⁻ and t⁺ are the initial state unchanged.
+    """
+    n = len(program.layout.event_names)
+
+    def one_pass(carry, i):
+        y, m = carry
+        out, values, summary = _instant(program, t_e, y, m)
+        hit, index, phase_status = _select_event(program, sol, monitored, trivial, done,
+                                                 _event_g(program, values, ref_values, ref_set),
+                                                 _impact_g(program, out))
+        hit, index = hit | first, jnp.where(first, 0, index)
+        y_plus, models_plus = _apply_event(program, jnp.clip(index, 0, n - 1), t_e, y, m, out)
+        apply = hit & ~first
+        y_plus = jax.tree.map(lambda a, b: jnp.where(apply, a, b), y_plus, y)
+        models_plus = jax.tree.map(lambda a, b: jnp.where(apply, a, b), models_plus, m)
+        # the logged t⁻ carries the acting attitude (3DOF); the initial state is logged as given
+        y_logged = eqx.tree_at(lambda st: st.q, y, jnp.where(first, y.q, out.q_eci_body))
+        new = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), (y_plus, models_plus), carry)
+        return new, (values, summary, hit, index, phase_status, y_logged)
+
+    (y_plus, models_plus), (values, summary, hit, index, phase_status, y_logged) = jax.lax.scan(
+        one_pass, (y_minus, models), jnp.arange(2))
+    pick = lambda tree, i: jax.tree.map(lambda a: a[i], tree)  # noqa: E731
+    return (pick(hit, 0), pick(index, 0), pick(phase_status, 0), pick(y_logged, 0), y_plus, models_plus,
+            pick(values, 1), pick(summary, 0), pick(summary, 1))
+
+
 @eqx.filter_jit
 def _run(program: Program, progress, adjoint) -> MissionResult:
     lay = program.layout
@@ -270,32 +314,27 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
 
     def slot(carry, k):
         t, y, models, values, fired, last_primary, done, ref_values, ref_set, history, status = carry
+        first = k == 0
         monitored = seq.monitored_mask(s, fired, last_primary)
         trivial = jnp.any(monitored & (_event_g(program, values, ref_values, ref_set) <= EVENT_TOLERANCE))
-        # 1. phase solve
-        sol = _phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, done | trivial)
+        # 1. phase solve (zero length in slot 0: the first event starts the trajectory)
+        sol = _phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, done | trivial | first)
         t_e = sol.ts[0][-1]
         y_minus = jax.tree.map(lambda a: a[-1], sol.ys[0])
-        history = _record_history(program, history, sol, k, t, t_e, done)
-        # 2. event selection
-        out_minus, values_minus, summary_minus = _instant(program, t_e, y_minus, models)
-        hit, index, phase_status = _select_event(program, sol, monitored, trivial, done,
-                                                 _event_g(program, values_minus, ref_values, ref_set),
-                                                 _impact_g(program, out_minus))
+        history = _record_history(program, history, sol, k, t, t_e, done | first)
+        # 2-4. event selection, t⁰ update (only where an event fired), logging of t⁻ and t⁺
+        hit, index, phase_status, y_minus, y_plus, models_plus, values_plus, summary_minus, summary_plus = (
+            _event_instants(program, first, t_e, y_minus, models, sol, monitored, trivial, done, ref_values,
+                            ref_set))
         failed = (~done) & (~hit)
         status = jnp.where(failed & (status == 0), phase_status, status)
-        # 3. t⁰ update (only where an event fired)
-        y_plus, models_plus = _apply_event(program, jnp.clip(index, 0, n - 1), t_e, y_minus, models, out_minus)
-        y_plus = jax.tree.map(lambda a, b: jnp.where(hit, a, b), y_plus, y_minus)
-        models_plus = jax.tree.map(lambda a, b: jnp.where(hit, a, b), models_plus, models)
-        # 4. logging: t⁻ with the acting attitude (3DOF), t⁺
-        y_minus = eqx.tree_at(lambda st: st.q, y_minus, out_minus.q_eci_body)
-        _, values_plus, summary_plus = _instant(program, t_e, y_plus, models_plus)
         ref_values, ref_set = _ref_update(program, values_plus, index, ref_values, ref_set)
-        fired, last_primary, done_new = seq.update(s, fired, last_primary, index)
+        fired_new, last_primary_new, done_new = seq.update(s, fired, last_primary, index)
+        fired, last_primary, done_new = jax.tree.map(lambda a, b: jnp.where(first, a, b), (fired, last_primary, done),
+                                                     (fired_new, last_primary_new, done_new))
         if progress is not None:
             jax.debug.callback(lambda i, te: progress(lay.event_names[int(i)], float(te)) if i >= 0 else None,
-                               index, t_e)
+                               jnp.where(first, -1, index), t_e)
         solver_result = jnp.where(sol.result == diffrax.RESULTS.event_occurred, 0, sol.result._value)
         row = (index, jnp.where(hit, t_e, jnp.nan), y_minus, y_plus, summary_minus, summary_plus, models,
                sol.stats["num_steps"], solver_result)
@@ -303,21 +342,20 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
                  ref_set, history, status)
         return carry, row
 
-    # the first event: its inputs are already in program.models; its t⁺ starts the trajectory
+    # slot 0 is the first event (its inputs are already in program.models): the scan starts in its sequencing
+    # state, and its reference values are set at its t⁺ like any other event's
     t, y, models = program.t0, program.y0, program.models
-    _, values0, summary0 = _instant(program, t, y, models)
-    ref_values, ref_set = _ref_update(program, values0, jnp.asarray(0, jnp.int32), jnp.zeros_like(values0),
-                                      jnp.asarray(lay.criterion_since) < 0)
     fired, last_primary, done = seq.initial_state(s)
+    n_criteria = len(lay.criterion_quantity)
+    values0 = jnp.zeros(n_criteria)
+    ref_set = jnp.asarray(lay.criterion_since, dtype=jnp.int32).reshape(n_criteria) < 0
     # the time history: states on the grid, and the slot whose models were in force there
     history = (jax.tree.map(lambda a: jnp.zeros(program.grid.shape + a.shape, a.dtype), y),
                jnp.full(program.grid.shape, -1, jnp.int32))
-    first_row = (jnp.asarray(0, jnp.int32), t, y, y, summary0, summary0, models, jnp.asarray(0),
-                 jnp.asarray(0, jnp.int32))
-    carry = (t, y, models, values0, fired, last_primary, done, ref_values, ref_set, history, jnp.asarray(0))
-    carry, rows = jax.lax.scan(slot, carry, jnp.arange(1, n, dtype=jnp.int32))
+    carry = (t, y, models, values0, fired, last_primary, done, jnp.zeros(n_criteria), ref_set, history,
+             jnp.asarray(0))
+    carry, rows = jax.lax.scan(slot, carry, jnp.arange(n, dtype=jnp.int32))
     t_f, y_f, _, _, fired, _, done, _, _, (states, owner), status = carry
-    rows = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first_row, rows)
     index, time, minus, plus, sm, sp, phase_models, steps, result_codes = rows
     history = _history_outputs(program, states, owner, phase_models)
     event_time = jnp.full(n, jnp.nan).at[jnp.where(index >= 0, index, n)].set(time, mode="drop")
@@ -328,17 +366,22 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
 
 def _history_outputs(program: Program, states, owner, phase_models):
     """The requested outputs on the grid, each from the models of the phase it lies in (slot k's phase ends
-    at its event); nan outside the flight. Evaluated after the flight in one vmapped pass."""
+    at its event); nan outside the flight. Evaluated after the flight, one grid point after the other
+    (``lax.map``): each point then selects its own phase's models, so a switched slot runs only its selected
+    model (under ``vmap`` over the grid every candidate of every Switch runs at every point, and the batched
+    program took ~3x as long to compile as this one)."""
     if not _saves_history(program):
         return {}
     names = program.layout.output_names
-    point_models = jax.tree.map(lambda a: a[jnp.clip(owner, 0, len(program.layout.event_names) - 1)], phase_models)
+    slots = jnp.clip(owner, 0, len(program.layout.event_names) - 1)
 
-    def outputs(t, y, models):
+    def outputs(point):
+        t, y, k = point
+        models = jax.tree.map(lambda a: a[k], phase_models)
         _, out = evaluate(t, y, models)
         flat = flatten_outputs(out)
         return {nm: jnp.asarray(quantity_value(nm, t, y, out, flat, models), dtype=float) for nm in names}
 
-    values = jax.vmap(outputs)(program.grid, states, point_models)
+    values = jax.lax.map(outputs, (program.grid, states, slots))
     flying = owner >= 0
     return {k: jnp.where(flying.reshape(flying.shape + (1,) * (v.ndim - 1)), v, jnp.nan) for k, v in values.items()}
