@@ -368,8 +368,10 @@ def _history_outputs(program: Program, states, owner, phase_models):
     """The requested outputs on the grid, each from the models of the phase it lies in (slot k's phase ends
     at its event); nan outside the flight. Evaluated after the flight, one grid point after the other
     (``lax.map``): each point then selects its own phase's models, so a switched slot runs only its selected
-    model (under ``vmap`` over the grid every candidate of every Switch runs at every point, and the batched
-    program took ~3x as long to compile as this one)."""
+    model. Under ``vmap`` over the grid every candidate of every Switch ran at every point (a batched copy of the
+    vector field); the output grid as a whole (saving and that copy) took 12.8 s of a 34.4 s compile of the
+    bundled deck (4000 grid points, CPU time), and by ``lax.map`` the whole program compiled in 28.7 s against
+    32.8 s in the same conditions (``benchmarks/profile_compile.py``)."""
     if not _saves_history(program):
         return {}
     names = program.layout.output_names
