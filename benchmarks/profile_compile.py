@@ -3,7 +3,9 @@ Jacobian (``jacfwd`` with ``diffrax.ForwardMode``) and the reverse gradient (``v
 respect to an Isp scale). For each: trace + lower [s], XLA compile [s], StableHLO text size [chars], and the
 steady-state run time [ms]; the load average with every figure.
 
-Run: ``PYTHONPATH=$PWD python benchmarks/profile_compile.py [fwd|jac|grad ...]``.
+Run: ``PYTHONPATH=$PWD python benchmarks/profile_compile.py [fwd|fwdng|grad|jac ...]`` (``fwdng``: the forward run
+without the output grid). CPU seconds are printed beside wall seconds: on a shared machine they are the steadier
+figure.
 """
 
 import dataclasses
@@ -39,9 +41,7 @@ def _program(grid=True):
 
 
 def _isp_scaled(program, s):
-    """Every Isp leaf of the propulsion slot's tables and models scaled by ``s``."""
-    def scale(tree):
-        return jax.tree.map(lambda x: x, tree)
+    """The rocket engine's vacuum Isp [s] scaled by ``s`` [-], in the models and in every event's table row."""
     prop, tab = program.models.propulsion, program.table.propulsion
     cands = [i for i, c in enumerate(prop.candidates) if hasattr(c, "isp_vac")]
     (i,) = cands
