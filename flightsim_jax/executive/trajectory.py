@@ -366,24 +366,21 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
 
 def _history_outputs(program: Program, states, owner, phase_models):
     """The requested outputs on the grid, each from the models of the phase it lies in (slot k's phase ends
-    at its event); nan outside the flight. Evaluated after the flight, one grid point after the other
-    (``lax.map``): each point then selects its own phase's models, so a switched slot runs only its selected
-    model. Under ``vmap`` over the grid every candidate of every Switch ran at every point (a batched copy of the
-    vector field); the output grid as a whole (saving and that copy) took 12.8 s of a 34.4 s compile of the
-    bundled deck (4000 grid points, CPU time), and by ``lax.map`` the whole program compiled in 28.7 s against
-    32.8 s in the same conditions (``benchmarks/profile_compile.py``)."""
+    at its event); nan outside the flight. Evaluated after the flight in one vmapped pass.
+
+    (Tried: ``lax.map`` over the grid points, so that each point runs only its phase's selected models. In one
+    process on the bundled deck it ran 2x slower, 239 ms against 120 ms best of 7, and did not compile faster,
+    26.0 s against 23.1 s CPU; the vmapped pass stays.)"""
     if not _saves_history(program):
         return {}
     names = program.layout.output_names
-    slots = jnp.clip(owner, 0, len(program.layout.event_names) - 1)
+    point_models = jax.tree.map(lambda a: a[jnp.clip(owner, 0, len(program.layout.event_names) - 1)], phase_models)
 
-    def outputs(point):
-        t, y, k = point
-        models = jax.tree.map(lambda a: a[k], phase_models)
+    def outputs(t, y, models):
         _, out = evaluate(t, y, models)
         flat = flatten_outputs(out)
         return {nm: jnp.asarray(quantity_value(nm, t, y, out, flat, models), dtype=float) for nm in names}
 
-    values = jax.lax.map(outputs, (program.grid, states, slots))
+    values = jax.vmap(outputs)(program.grid, states, point_models)
     flying = owner >= 0
     return {k: jnp.where(flying.reshape(flying.shape + (1,) * (v.ndim - 1)), v, jnp.nan) for k, v in values.items()}
