@@ -33,15 +33,20 @@ if _CACHE:
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 SLOWEST_FIRST = (
+    "test_targeting.py",
+    "test_montecarlo.py",
     "test_mission_gradients.py",
     "test_mission.py",
+    "test_executive.py",
     "test_gradients.py",
+    "test_lincov.py",
     "test_notebook.py",
     "test_guided_ascent.py",
-    "test_deck_fuzz.py",
-    "test_executive.py",
-    "test_ascent_guidance.py",
     "test_cli.py",
+    "test_deck_fuzz.py",
+    "test_dispersions.py",
+    "test_paths.py",
+    "test_ascent_guidance.py",
     "test_decks.py",
     "test_executive_loose_ends.py",
 )
