@@ -161,20 +161,31 @@ def test_rerun_one_sample_bit_for_bit(study):
 
 
 def test_killed_study_resumes_to_the_uninterrupted_dataset(tmp_path, deck_file, spec, study, cache):
+    """The study process is held after its first chunk (``on_chunk``), so the SIGKILL lands mid-study whatever the
+    machine's load (a poll for the first chunk file could see all three written before the kill)."""
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_cli(deck_file, "--samples", N, "--chunk", B, "--lanes", LANES, "--seed", SEED,
-                                 "--out", out, "--no-progress", "--no-report"), env=_env(cache),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    script = (
+        "import time\n"
+        "from flightsim_jax.mission.deck import load_deck\n"
+        "from flightsim_jax.studies import montecarlo as M\n"
+        "def hold(c, seconds):\n"
+        "    if c == 0:\n"
+        "        time.sleep(600)\n"
+        f"M.run_study(load_deck({str(deck_file)!r}), {str(out)!r}, samples={N}, chunk={B}, seed={SEED}, "
+        f"lanes={LANES}, progress=False, cache={cache!r}, on_chunk=hold)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], env=_env(cache), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
     first = M.chunk_path(out, 0)
     deadline = time.time() + 600
     while not first.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.005)
+        time.sleep(0.01)
+    time.sleep(0.5)  # held in on_chunk: the manifest is written, chunk 1 is not begun
     proc.send_signal(signal.SIGKILL)
     log = proc.communicate()[0].decode()
     assert first.exists(), log
     done_before = M.chunks_done(out)
     print(f"killed with chunks {done_before} written; load {os.getloadavg()}")
-    assert 1 <= len(done_before) < 3
+    assert done_before == [0]
     summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache)
     assert summary.chunks_skipped == tuple(done_before)
     assert sorted(summary.chunks_run + summary.chunks_skipped) == [0, 1, 2]

@@ -294,10 +294,12 @@ def bundled_cli(bundled):
                 events=events)
 
 
-ACHIEVED_BOUND = np.array([6e-6, 2e-8, 2e-8, 6e-6, 2e-8, 2e-8])
+ACHIEVED_BOUND = np.array([6e-5, 2e-8, 2e-8, 6e-5, 2e-8, 2e-8])
 """|achieved - desired| of the bundled targeting, per achieve (radius [m], radial and horizontal velocity [m/s] at
-E5+, then at E9+): 3x the measured worst (radius 1.8e-6 m at E9, speeds <= 5.8e-9 m/s), after 3 Newton iterations
-(4 evaluations). The issue asks 1 m and 1 mm/s in at most 10 iterations; the section's tolerances are 0.1 m and
+E5+, then at E9+): 3x the worst measured after 3 Newton iterations (4 evaluations). The radius left by the last
+Newton step is the square of the step before's error, so it moves with last-bit changes of the executive:
+measured 1.8e-6 m at E9 before the executive evaluated t- and t+ in one pass, 1.73e-5 m after (speeds <= 5.8e-9
+m/s both times). The issue asks 1 m and 1 mm/s in at most 10 iterations; the section's tolerances are 0.1 m and
 1e-5 m/s."""
 
 
