@@ -72,6 +72,17 @@ class EventLog(eqx.Module):
     steps: jnp.ndarray  # (N,) solver steps of the phase that ended in this slot
     solver_result: jnp.ndarray  # (N,) diffrax result code of that phase (0: successful or event)
 
+    def slot_of(self, k: int):
+        """``(slot, fired)``: the slot event ``k`` (input index) fired in, and whether it fired (slot 0 if not).
+        Events fire in different slots from sample to sample (roving and superseded events), so a study reads
+        an event's values through this, never by input index. Batched logs: over the last axis."""
+        hit = self.index == k
+        return jnp.argmax(hit, axis=-1), jnp.any(hit, axis=-1)
+
+    def last_slot(self):
+        """The last slot that holds a fired event (slots fill in order)."""
+        return jnp.maximum(jnp.sum(self.index >= 0, axis=-1) - 1, 0)
+
 
 class MissionResult(eqx.Module):
     """Everything a mission run returns."""

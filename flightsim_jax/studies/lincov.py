@@ -56,9 +56,7 @@ def mission_outputs(program: Program, result: MissionResult, quantities: Sequenc
     n = len(program.layout.event_names)
     values = []
     for k in range(n):
-        in_slot = log.index == k
-        fired = jnp.any(in_slot)
-        slot = jnp.argmax(in_slot)
+        slot, fired = log.slot_of(k)
 
         def at(x, fired=fired, slot=slot):
             return jnp.where(fired, x[slot], jnp.nan)
@@ -68,7 +66,7 @@ def mission_outputs(program: Program, result: MissionResult, quantities: Sequenc
             for part, _ in STATE_PARTS:
                 values.append(jnp.reshape(at(getattr(state, part)), -1))
             values.append(jnp.stack([at(summary[q]) for q in quantities]))
-    last = jnp.maximum(jnp.sum(log.index >= 0) - 1, 0)
+    last = log.last_slot()
     values.append(jnp.stack([log.summary_plus[q][last] for q in quantities]))
     return jnp.concatenate(values)
 

@@ -233,12 +233,9 @@ def rows(runner: ChunkRunner, indices, chunk_index, values, result, elements) ->
         else:
             for i in range(v.shape[1]):
                 cols[f"{path}[{i}]"] = v[:, i]
-    index = np.asarray(result.log.index)  # (n, slots)
     last_op = int(np.asarray(prog.structure.last_op))
     for k, name in enumerate(names):
-        hit = index == k
-        fired = hit.any(axis=1)
-        slot = np.argmax(hit, axis=1)
+        slot, fired = (np.asarray(x) for x in result.log.slot_of(k))  # per sample
         take = lambda a: np.where(fired, np.asarray(a)[np.arange(n), slot], np.nan)  # noqa: E731
         cols[f"{name}.time"] = take(result.log.time)
         cols[f"{name}.steps"] = np.where(fired, np.asarray(result.log.steps)[np.arange(n), slot], -1).astype(np.int64)

@@ -301,9 +301,7 @@ def achieved_values(result, event, side, quantity):
     """The achieved quantities of a :class:`MissionResult`: per achieve, ``log.summary_minus/plus[quantity]`` of
     the slot where ``event`` fired (found through ``log.index``), or t⁻ of the last slot that fired for the
     end of flight. Also returns whether every named event fired (nan values where one did not)."""
-    index = result.log.index
-    slots = jnp.arange(index.shape[0])
-    last = jnp.max(jnp.where(index >= 0, slots, 0))
+    last = result.log.last_slot()
     values, ok = [], []
     for k, s, q in zip(event, side, quantity):
         minus = s == "minus" or k < 0
@@ -312,8 +310,7 @@ def achieved_values(result, event, side, quantity):
         if k < 0:
             slot, fired = last, jnp.asarray(True)
         else:
-            hit = index == k
-            slot, fired = jnp.argmax(hit), jnp.any(hit)
+            slot, fired = result.log.slot_of(k)
         value = STATE_QUANTITIES[q](states.r[slot], states.v[slot]) if q in STATE_QUANTITIES else table[q][slot]
         values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
