@@ -702,6 +702,7 @@ class Mission:
         x, cfg = self.apply(0, t, x, dict(stage=0, rocket=None, area=0.0))
         quantities_at = {}
         times = {"E1": t}
+        states = {"E1": x.copy()}
         fired_side = set()
         steps = nfev = 0
         quantities_at["E1"] = np.asarray(self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
@@ -732,14 +733,16 @@ class Mission:
             t = t_e
             x, cfg = self.apply(fired, t, x_e, cfg)
             times[self.phases[fired]["name"]] = t
+            states[self.phases[fired]["name"]] = x.copy()
             quantities_at[self.phases[fired]["name"]] = np.asarray(
                 self.functions[cfg["guidance"][0]][1](t, x, self.par(cfg)))
             k = fired + 1
-        return dict(event_time=times, x=x, steps=steps, nfev=nfev)
+        return dict(event_time=times, event_state=states, x=x, steps=steps, nfev=nfev)
 
     def run_scipy(self, method, rtol, atol):
         """Fly with ``solve_ivp``: terminal events for the phase's criteria, non-terminal ones for its side
-        events. Returns ``dict(event_time={name: t}, x=final state, steps, nfev)``."""
+        events. Returns ``dict(event_time={name: t}, event_state={name: state after the event's t0 (t+; the last
+        event: its t-)}, x=final state, steps, nfev)``."""
         from scipy.integrate import solve_ivp
 
         def integrate(fns, t, x, par, ref, side_refs):
@@ -783,3 +786,46 @@ class Mission:
             return t_e, x_e, [None] * len(side_refs), ns, nf
 
         return self._fly(integrate)
+
+
+def study_factors(deck_path, values):
+    """The :class:`Mission` factors of one sample of a Monte Carlo study of the deck (``flightsim_jax.studies``):
+    ``values`` maps the dataset's dispersed columns (deck paths, ``[i]`` per array element, deck units) to the
+    sample's values; each factor is the value over the deck's own nominal. The deck's dispersions (four_stage.toml:
+    ``events.E1/E3/E4/E6.propulsion.thrust_vac`` and ``isp_vac``, ``events.E1.mass.dry_masses`` and
+    ``propellant_masses``, ``tables.cd_launch.values`` (one shared factor), ``events.E1.atmosphere.density_scale``)
+    are mapped to the stage in force after each engine event (as the twin's :meth:`Mission.apply`); a column the
+    twin cannot represent is refused."""
+    deck, ev = load_deck_toml(deck_path)
+    mass = ev["E1"]["inputs"]["mass"]
+    n = len(mass["dry_masses"])
+    f = {k: np.ones(n) for k in ("thrust", "isp", "dry_mass", "propellant")}
+    stage_after, stage = {}, 0
+    for ph in phases(ev):
+        stage = ph["set"].get("stage", stage)
+        stage_after[ph["name"]] = stage
+    cd_nominal = np.asarray(deck["tables"][ev["E1"]["inputs"]["aerodynamics"]["cd"]]["values"], float)
+    cd = []
+    for col, v in values.items():
+        v = float(v)
+        parts = col.split(".")
+        if parts[0] == "events" and parts[2] == "propulsion" and parts[3] in ("thrust_vac", "isp_vac"):
+            key = "thrust" if parts[3] == "thrust_vac" else "isp"
+            f[key][stage_after[parts[1]]] = v / ev[parts[1]]["inputs"]["propulsion"][parts[3]]
+        elif col.startswith("events.E1.mass.dry_masses["):
+            i = int(col.split("[")[1][:-1])
+            f["dry_mass"][i] = v / mass["dry_masses"][i]
+        elif col.startswith("events.E1.mass.propellant_masses["):
+            i = int(col.split("[")[1][:-1])
+            f["propellant"][i] = v / mass["propellant_masses"][i]
+        elif col.startswith("tables.cd_launch.values["):
+            cd.append(v / cd_nominal[int(col.split("[")[1][:-1])])
+        elif col == "events.E1.atmosphere.density_scale":
+            f["density"] = v / ev["E1"]["inputs"]["atmosphere"].get("density_scale", 1.0)
+        else:
+            raise ValueError(f"study_factors: the twin does not model the dispersion of {col!r}")
+    if cd:
+        if np.ptp(cd) > 1e-12 * np.mean(cd):
+            raise ValueError("study_factors: the twin scales the C_D table by one factor (a shared dispersion)")
+        f["cd"] = float(np.mean(cd))
+    return f
