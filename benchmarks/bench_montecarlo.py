@@ -14,7 +14,7 @@ Sections (``--sections``; all by default, in this order):
   count (each in a subprocess with ``XLA_FLAGS=--xla_force_host_platform_device_count``), one study of
   ``--samples`` samples into a fresh directory: samples/s of the steady state (every chunk after the compiled
   program is ready: flying, fetching, writing Parquet), compile time, seconds per chunk, peak RSS after each
-  chunk. The datasets of all runs are compared column by column (same device count and lanes: bit for bit).
+  chunk (``VmHWM``). The datasets of all runs are compared column by column (same device count and lanes: bit for bit).
 * ``baselines``: the first ``--baseline-samples`` samples of the first study, their dispersed values read back
   from its dataset (``_fourstage.study_factors``), flown by ``benchmarks/_fourstage.py`` (the deck's models in
   plain Python / NumPy, the event sequence as a list of phases): (a) ``solve_ivp`` with the RHS interpreted
@@ -31,7 +31,7 @@ Sections (``--sections``; all by default, in this order):
   needs ``N = 1 / (2 gap^2)`` samples for a sigma that accurate (standard error ``sigma / sqrt(2N)``); its time
   at the measured rate, with its compile, against LinCov's. The outputs and the reasons some are not expected
   to agree are ``bench_lincov.py``'s.
-* ``memory``: peak RSS (``ru_maxrss``) and current RSS (``VmRSS``) after every chunk of (i) a
+* ``memory``: peak RSS (``VmHWM``) and current RSS (``VmRSS``) after every chunk of (i) a
   ``--memory-samples`` study of the cheap deck ``tests/data/burn_to_apoapsis.toml`` (its ``[[dispersions]]``) in
   chunks of ``--memory-chunk`` and (ii) a ``--memory-four-stage-samples`` study of the four-stage deck in chunks
   of ``--chunk``; a straight line through the peak RSS of the second half of the chunks gives the growth per
@@ -69,11 +69,13 @@ APSIDES = ("E5.plus.apoapsis_radius", "E5.plus.periapsis_radius", "final.apoapsi
 """The accuracy measure: insertion (t+ of E5) and final apsis radii [m]."""
 
 
-def vm_rss_mb():
-    """Current resident set size [MB] (``VmRSS`` of /proc/self/status; None where there is none)."""
+def vm_status_mb(field):
+    """``VmRSS`` (current resident set) or ``VmHWM`` (its peak) of /proc/self/status [MB]; None where there is none.
+    Not ``getrusage(RUSAGE_SELF).ru_maxrss``: Linux carries it over fork and exec, so a child reports its parent's
+    peak when that is higher (measured: every study child showed the parent's 2383 MB after the LinCov compile)."""
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(field + ":"):
                 return float(line.split()[1]) / 1024.0
     except OSError:
         pass
@@ -91,8 +93,8 @@ def one_study(samples, chunk, lanes, seed, out, cache, deck=None):
     per_chunk = []
 
     def on_chunk(c, seconds):
-        per_chunk.append(dict(chunk=c, seconds=seconds, max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-                              / 1024.0, rss_mb=vm_rss_mb(), load=load()))
+        peak = vm_status_mb("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        per_chunk.append(dict(chunk=c, seconds=seconds, max_rss_mb=peak, rss_mb=vm_status_mb("VmRSS"), load=load()))
 
     t0 = time.perf_counter()
     summary = M.run_study(spec, out, samples=samples, chunk=chunk, seed=seed, lanes=lanes, progress=False,
@@ -325,22 +327,31 @@ def section_lincov(args, study):
 
 
 def rss_trend(r, project_to=1_000_000):
-    """Growth of the peak RSS per sample (a line through the second half of the chunks) and the peak RSS
-    projected to ``project_to`` samples [MB]; Parquet bytes per sample and projected [GB]."""
+    """Growth per sample of the peak RSS and of the current RSS (lines through the second half of the chunks) and
+    both projected to ``project_to`` samples [MB]; Parquet bytes per sample and projected [GB]. The peak is set by
+    the compile (XLA's working memory) before the first chunk, so a flat peak alone would hide a slow leak: the
+    current RSS after each chunk shows one."""
     peak = np.array([p["max_rss_mb"] for p in r["per_chunk"]])
+    cur = np.array([p["rss_mb"] for p in r["per_chunk"]], float)
     done = r["chunk"] * (np.arange(peak.size) + 1.0)
     h = peak.size // 2
-    slope = float(np.polyfit(done[h:], peak[h:], 1)[0]) if peak.size - h >= 2 else float("nan")
-    projected = float(peak[-1] + slope * (project_to - done[-1]))
+
+    def slope(y):
+        return float(np.polyfit(done[h:], y[h:], 1)[0]) if peak.size - h >= 2 else float("nan")
+
+    s_peak, s_cur = slope(peak), slope(cur)
     return dict(peak_first_mb=float(peak[0]), peak_half_mb=float(peak[h]), peak_last_mb=float(peak[-1]),
-                rss_last_mb=r["per_chunk"][-1]["rss_mb"], slope_mb_per_sample=slope,
-                projected_peak_mb=projected, parquet_bytes_per_sample=r["parquet_bytes"] / r["samples"],
+                rss_first_mb=float(cur[0]), rss_half_mb=float(cur[h]), rss_last_mb=float(cur[-1]),
+                rss_mb=cur.tolist(), slope_mb_per_sample=s_peak, rss_slope_mb_per_sample=s_cur,
+                projected_peak_mb=float(peak[-1] + s_peak * (project_to - done[-1])),
+                projected_rss_mb=float(cur[-1] + s_cur * (project_to - done[-1])),
+                parquet_bytes_per_sample=r["parquet_bytes"] / r["samples"],
                 projected_parquet_gb=r["parquet_bytes"] / r["samples"] * project_to / 1e9)
 
 
 def section_memory(args, base, cache):
     out = {}
-    print("\nMemory: peak RSS (ru_maxrss) after each chunk; a line through the second half -> 10^6 samples")
+    print("\nMemory: peak (VmHWM) and current (VmRSS) RSS after each chunk; lines through the second half -> 10^6")
     for name, deck, samples, chunk in (("burn_to_apoapsis", CHEAP_DECK, args.memory_samples, args.memory_chunk),
                                        ("four_stage", None, args.memory_four_stage_samples, args.chunk)):
         r = child(1, args, args.lanes[0], base / f"mem-{name}", cache, samples=samples, chunk=chunk, deck=deck)
@@ -350,10 +361,16 @@ def section_memory(args, base, cache):
         row(f"{name}: {samples} samples in chunks of {chunk}: samples/s; compile [s]",
             f"{r['samples_per_s']:.1f}; {r['compile_s']:.1f}   (load {r['per_chunk'][-1]['load']})")
         row(f"  peak RSS every {every} chunk(s) [MB]", " ".join(f"{x:.0f}" for x in peaks[::every]) + f" {peaks[-1]:.0f}")
-        row("  peak RSS first chunk / half-way / last [MB]; current RSS at end [MB]",
-            f"{tr['peak_first_mb']:.0f} / {tr['peak_half_mb']:.0f} / {tr['peak_last_mb']:.0f}; {tr['rss_last_mb']:.0f}")
-        row("  growth over the second half [MB per 1000 samples]; projected peak at 10^6 samples [MB]",
-            f"{1e3 * tr['slope_mb_per_sample']:.3f}; {tr['projected_peak_mb']:.0f}")
+        row(f"  current RSS every {every} chunk(s) [MB]", " ".join(f"{x:.0f}" for x in tr["rss_mb"][::every])
+            + f" {tr['rss_mb'][-1]:.0f}")
+        row("  peak RSS first chunk / half-way / last [MB]", f"{tr['peak_first_mb']:.0f} / {tr['peak_half_mb']:.0f} / "
+            f"{tr['peak_last_mb']:.0f}")
+        row("  current RSS first chunk / half-way / last [MB]", f"{tr['rss_first_mb']:.0f} / {tr['rss_half_mb']:.0f} / "
+            f"{tr['rss_last_mb']:.0f}")
+        row("  growth over the second half, peak; current [MB per 1000 samples]",
+            f"{1e3 * tr['slope_mb_per_sample']:.4f}; {1e3 * tr['rss_slope_mb_per_sample']:.4f}")
+        row("  projected to 10^6 samples: peak; current RSS [MB]",
+            f"{tr['projected_peak_mb']:.0f}; {tr['projected_rss_mb']:.0f}")
         row("  Parquet [bytes per sample]; projected at 10^6 samples [GB]",
             f"{tr['parquet_bytes_per_sample']:.0f}; {tr['projected_parquet_gb']:.2f}")
         out[name] = dict(samples=samples, chunk=chunk, samples_per_s=r["samples_per_s"], compile_s=r["compile_s"],
