@@ -51,7 +51,8 @@ def output_names(event_names: Sequence[str], quantities: Sequence[str] = SUMMARY
 
 def mission_outputs(program: Program, result: MissionResult, quantities: Sequence[str] = SUMMARY) -> jax.Array:
     """The outputs named by :func:`output_names` of one mission, as one vector: an event's values come from the
-    log slot it fired in (NaN if it did not fire); ``final`` is t⁺ of the last event that fired."""
+    log slot it fired in (NaN if it did not fire); ``final`` is the end of flight, t⁺ of the last event that fired
+    (the definition the Monte Carlo and targeting share: :data:`flightsim_jax.studies.montecarlo.END_OF_FLIGHT`)."""
     log = result.log
     n = len(program.layout.event_names)
     values = []

@@ -14,9 +14,10 @@ One row per sample (:func:`row_columns`): ``sample``, ``chunk``, ``status`` (``e
 ``t_final`` [s]; every dispersed element (column = its deck path, ``[i]`` per array element; deck units); for
 every event ``NAME``: ``NAME.time`` [s] (NaN where it did not fire), ``NAME.steps`` (solver steps of the phase it
 ended), ``NAME.minus.Q`` and ``NAME.plus.Q`` for every ``Q`` of ``executive.trajectory.SUMMARY`` (SI units; the
-first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the two-body elements of the final
-state (:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output grid is
-off in a study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
+first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the end of flight (:data:`END_OF_FLIGHT`):
+every ``Q`` of ``SUMMARY`` there, and the two-body ``raan``, ``energy`` and ``angular_momentum``
+(:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output grid is off in a
+study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
 
 Progress (tqdm: samples/s, ETA) is reported per chunk from outside the compiled program, and the program is
 compiled with ``EQX_ON_ERROR=nan`` semantics, so that the persistent compilation cache (``jax_compilation_cache_
@@ -47,9 +48,16 @@ from ..mission.spec import MissionSpec
 from .dispersions import DispersionSet, draw, prepare
 
 FORMAT = 1
-ELEMENTS = ("semi_major_axis", "eccentricity", "inclination", "raan", "argument_of_latitude", "periapsis_radius",
-            "apoapsis_radius", "energy", "angular_momentum")
-"""``final.*`` columns: two-body elements of the final state (SI units, radians)."""
+END_OF_FLIGHT = """The end of flight, one definition for the Monte Carlo's ``final.*``, LinCov's ``final.*``
+(:func:`flightsim_jax.studies.lincov.mission_outputs`) and targeting's ``event = "end"``: the t⁺ state and
+summary of the last event that fired (``EventLog.last_slot()``). For a completed flight it is the state the
+flight ends in, ``MissionResult.y_final`` at ``t_final`` (the executive carries the last event's t⁺ out of its
+loop), and equals that event's t⁻ wherever the event makes no state jump (the seed's last event has no t⁰). For a
+failed flight (status ≠ 0) it is the last event reached, not where the integration stopped (``t_final``)."""
+ELEMENTS = ("raan", "energy", "angular_momentum")
+"""Two-body elements at the end of flight beyond ``SUMMARY`` (``final.*``; SI units, radians)."""
+FINAL = SUMMARY + ELEMENTS
+"""``final.*`` columns: the end of flight (:data:`END_OF_FLIGHT`)."""
 CACHE_ENV = "FLIGHTSIM_JAX_CACHE"
 """Environment variable naming the persistent compilation cache directory of studies (default
 ``~/.cache/flightsim_jax/jax``; ``off`` disables it)."""
@@ -167,7 +175,8 @@ class ChunkRunner:
 
         def one(values):
             result = run_mission(resolution.apply(program, values))
-            return result, orbital_elements(result.y_final.r, result.y_final.v, mu)
+            end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
+            return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
 
         def local(values):  # this device's samples, `lanes` at a time
             blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]), values)
@@ -242,6 +251,9 @@ def rows(runner: ChunkRunner, indices, chunk_index, values, result, elements) ->
         for q in SUMMARY:
             cols[f"{name}.minus.{q}"] = take(result.log.summary_minus[q]) if k > 0 else np.full(n, np.nan)
             cols[f"{name}.plus.{q}"] = take(result.log.summary_plus[q]) if k != last_op else np.full(n, np.nan)
+    end = np.maximum(np.sum(np.asarray(result.log.index) >= 0, axis=-1) - 1, 0)  # EventLog.last_slot, on the host
+    for q in SUMMARY:
+        cols[f"final.{q}"] = np.asarray(result.log.summary_plus[q], float)[np.arange(n), end]
     for q in ELEMENTS:
         cols[f"final.{q}"] = np.asarray(elements[q], float)
     return cols
@@ -256,7 +268,7 @@ def row_columns(spec: MissionSpec) -> list:
         cols += [f"{name}.time", f"{name}.steps"]
         for q in SUMMARY:
             cols += [f"{name}.minus.{q}", f"{name}.plus.{q}"]
-    return cols + [f"final.{q}" for q in ELEMENTS]
+    return cols + [f"final.{q}" for q in FINAL]
 
 
 # --- files -----------------------------------------------------------------------------------------

@@ -81,8 +81,9 @@ class Vary:
 class Achieve:
     """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY` or of
     :data:`STATE_QUANTITIES`) at
-    ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁻ of the
-    event that ended it); ``desired`` and ``tolerance`` in the quantity's SI units."""
+    ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁺ of the
+    last event that fired: ``studies.montecarlo.END_OF_FLIGHT``); ``desired`` and ``tolerance`` in the quantity's SI
+    units."""
 
     quantity: str
     desired: float
@@ -299,12 +300,13 @@ def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
 
 def achieved_values(result, event, side, quantity):
     """The achieved quantities of a :class:`MissionResult`: per achieve, ``log.summary_minus/plus[quantity]`` of
-    the slot where ``event`` fired (found through ``log.index``), or t⁻ of the last slot that fired for the
-    end of flight. Also returns whether every named event fired (nan values where one did not)."""
+    the slot where ``event`` fired (found through ``log.index``), or t⁺ of the last slot that fired for the
+    end of flight (``studies.montecarlo.END_OF_FLIGHT``). Also returns whether every named event fired (nan
+    values where one did not)."""
     last = result.log.last_slot()
     values, ok = [], []
     for k, s, q in zip(event, side, quantity):
-        minus = s == "minus" or k < 0
+        minus = s == "minus" and k >= 0  # the end of flight: t⁺ of the last slot
         table = result.log.summary_minus if minus else result.log.summary_plus
         states = result.log.minus if minus else result.log.plus
         if k < 0:
