@@ -75,7 +75,7 @@ def main(which):
         program = _program(grid=False)
 
         def f(s):
-            res = _run(_isp_scaled(program, s), None, adj_rev)
+            res = _run(_isp_scaled(program, s), None, adj_rev)[0]
             return jnp.linalg.norm(res.y_final.r)
 
         profile("grad", jax.value_and_grad(f), jnp.asarray(1.0))
@@ -84,7 +84,7 @@ def main(which):
         fwd = diffrax.ForwardMode()
 
         def g(s):
-            res = _run(_isp_scaled(program, s), None, fwd)
+            res = _run(_isp_scaled(program, s), None, fwd)[0]
             return res.y_final.r
 
         profile("jac", jax.jacfwd(g), jnp.asarray(1.0))

@@ -58,9 +58,12 @@ class EventBisection(optx.AbstractRootFinder):
         return y, aux, {}
 
 
-EVENT_ROOT_FINDER = EventBisection(rtol=1e-14, atol=1e-10)
-"""Root finder of every event time: to within 1e-10 s + 1e-14 t on the step's dense output. Bisection is
-robust where several criteria meet (a min() with a kink at the root, where Newton cycles)."""
+EVENT_ROOT_FINDER = EventBisection(rtol=1e-15, atol=1e-12)
+"""Root finder of every event time: to within 1e-12 s + 1e-15 t on the step's dense output (the bracket width;
+1e-15 t is 4.5 units in the last place of t, so the bracket can always get there). Bisection is robust where
+several criteria meet (a min() with a kink at the root, where Newton cycles). The event time is a piecewise
+constant function of the inputs at that resolution: with 1e-10 s it was the noise floor of finite differences
+of a whole mission (``tests/test_mission_gradients.py``); 1e-12 s costs ~7 bisection steps more per event."""
 
 STATUS = {0: "reached t1", 1: "event", 2: "max steps reached", 3: "solver failure",
           4: "event root finding did not converge"}

@@ -97,6 +97,18 @@ class MissionResult(eqx.Module):
     history: dict  # name -> (n, ...); nan past the end
 
 
+class StepRecord(eqx.Module):
+    """The step sequence of a flight, to fly again (:func:`record_steps`, ``run_mission(..., steps=)``).
+
+    Derivatives of an adaptive solve are those of the step sequence it happened to take, and that sequence
+    moves with the last bits of the arithmetic: forward mode, reverse mode and a batched run are different
+    compiled programs, their accept/reject decisions differ now and then, and so do their derivatives (by
+    1e-6 relative on the bundled mission). Flown again on one recorded sequence, every mode differentiates
+    the same discrete flight, and finite differences of it are smooth."""
+
+    sizes: jnp.ndarray  # (N, max_steps) [s]: the accepted step sizes of each event slot's phase
+
+
 # --- criteria ---------------------------------------------------------------------------------------
 
 
@@ -160,23 +172,67 @@ def _phase_event(program: Program):
     return diffrax.Event(cond_fn, root_finder=EVENT_ROOT_FINDER, direction=False)
 
 
-def _phase_solve(program: Program, adjoint, t, y, models, monitored, ref_values, ref_set, skip):
+def _phase_solve(program: Program, adjoint, t, y, models, monitored, ref_values, ref_set, skip, steps):
     """Integrate from ``t`` until the first monitored criterion (or impact) crosses zero, or ``t_max``; a
     skipped phase (trajectory done, or an event already at zero) has zero length. Saves the end state and,
-    when outputs are requested, the states on the output grid."""
+    when outputs are requested, the states on the output grid.
+
+    ``steps``: ``None`` (the deck's step control), ``"record"`` (the same, also saving every accepted step's
+    end time) or a ``(max_steps,)`` array of step sizes to replay (:class:`StepRecord`)."""
     lay = program.layout
     t_end = jnp.where(skip, t, program.t_max)
     subs = [diffrax.SubSaveAt(t1=True)]
     if _saves_history(program):
         subs.append(diffrax.SubSaveAt(ts=jnp.clip(program.grid, t, t_end)))
-    controller = (diffrax.ConstantStepSize() if lay.fixed_step is not None
-                  else diffrax.PIDController(rtol=lay.rtol, atol=lay.atol))
+    if isinstance(steps, str):
+        subs.append(diffrax.SubSaveAt(steps=True, fn=lambda t_, y_, args_: jnp.zeros(())))
+    if steps is not None and not isinstance(steps, str):
+        controller, dt0 = _ReplaySteps(jax.lax.stop_gradient(steps)), None
+    elif lay.fixed_step is not None:
+        controller, dt0 = diffrax.ConstantStepSize(), lay.fixed_step
+    else:
+        controller, dt0 = diffrax.PIDController(rtol=lay.rtol, atol=lay.atol), INITIAL_STEP
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(_phase_vector_field), SOLVERS[lay.solver](), t, t_end, lay.fixed_step or INITIAL_STEP, y,
+        diffrax.ODETerm(_phase_vector_field), SOLVERS[lay.solver](), t, t_end, dt0, y,
         args=(models, monitored, ref_values, ref_set), saveat=diffrax.SaveAt(subs=subs),
         stepsize_controller=controller, event=_phase_event(program), max_steps=lay.max_steps, adjoint=adjoint,
         throw=False,
     )
+
+
+class _ReplaySteps(diffrax.AbstractStepSizeController):
+    """Steps of given sizes [s] from wherever the phase starts: ``t_(i+1) = t_i + dts[i]``, every step
+    accepted (the last size repeats past the end of ``dts``). Like diffrax's PID controller, whose step-size
+    factor is ``stop_gradient``-ed, the step times move with the phase's start time and nothing else."""
+
+    dts: jnp.ndarray  # (max_steps,) [s]
+
+    def wrap(self, direction):
+        return self
+
+    def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
+        return t0 + self.dts[0], jnp.asarray(1)
+
+    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order, controller_state):
+        dt = self.dts[jnp.minimum(controller_state, self.dts.shape[0] - 1)]
+        return True, t1, t1 + dt, False, controller_state + 1, diffrax.RESULTS.successful
+
+
+def _step_sizes(sol, t, max_steps):
+    """The accepted step sizes [s] of a recorded phase solve (``steps="record"``), for :class:`_ReplaySteps`.
+
+    The last accepted step ended where the event was found, somewhere inside the step the controller chose;
+    that step's full size is not saved, so the replay's last step is 1.5 times the part flown (or the step
+    before it, if larger): the event then lies inside the step, not on its end, and stays there for nearby
+    inputs, which keeps the replayed flight a smooth function of them."""
+    ends = sol.ts[-1]  # (max_steps,), inf past the last step
+    n = sol.stats["num_accepted_steps"]
+    sizes = jnp.diff(jnp.concatenate([jnp.reshape(t, (1,)), ends]))
+    i = jnp.arange(max_steps)
+    flown = sizes[jnp.clip(n - 1, 0, max_steps - 1)]
+    before = jnp.where(n >= 2, sizes[jnp.clip(n - 2, 0, max_steps - 1)], 0.0)
+    last = jnp.where(n >= 1, jnp.maximum(1.5 * flown, before), 1.0)
+    return jnp.where(i < n - 1, sizes, last)
 
 
 def _saves_history(program: Program):
@@ -260,7 +316,8 @@ def _apply_event(program: Program, k, t, y, models, out_minus):
 # --- the trajectory executive -----------------------------------------------------------------------
 
 
-def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdjoint | None = None) -> MissionResult:
+def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdjoint | None = None,
+                steps: StepRecord | None = None) -> MissionResult:
     """Run a mission (jit-compiled once per mission structure; ``vmap`` it over a batch of Programs).
 
     ``progress``: an optional callable ``f(event_name, time_s)`` called from the compiled program as each
@@ -268,9 +325,22 @@ def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdj
     ``adjoint``: how each phase solve is differentiated (DESIGN 5). The default,
     ``diffrax.RecursiveCheckpointAdjoint()``, serves reverse mode (``jax.grad``, ``jax.jacrev``);
     forward mode (``jax.jvp``, ``jax.jacfwd``) needs ``diffrax.ForwardMode()``.
+    ``steps``: fly each phase on a recorded step sequence (:func:`record_steps`) instead of the deck's step
+    control; the record is data (not differentiated), its steps start wherever each phase starts. Events are
+    still root-found inside the steps. Use it for derivatives that agree across modes and with finite
+    differences (:class:`StepRecord`); the flight differs from the adaptive one by the solver's tolerance.
     """
     require_float64()
-    return _run(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint())
+    return _run(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint(), steps)[0]
+
+
+def record_steps(program: Program) -> tuple[MissionResult, StepRecord]:
+    """Fly the mission with the deck's step control and record every phase's accepted steps:
+    ``(result, record)``. ``run_mission(p, steps=record)`` then flies the mission again on those steps, for any
+    ``p`` near ``program`` (same structure)."""
+    require_float64()
+    result, sizes = _run(jax.lax.stop_gradient(program), None, diffrax.RecursiveCheckpointAdjoint(), "record")
+    return result, StepRecord(sizes)
 
 
 def _ref_update(program: Program, values, index, ref_values, ref_set):
@@ -318,18 +388,23 @@ def _event_instants(program: Program, first, t_e, y_minus, models, sol, monitore
 
 
 @eqx.filter_jit
-def _run(program: Program, progress, adjoint) -> MissionResult:
+def _run(program: Program, progress, adjoint, steps=None):
+    """The executive: ``(MissionResult, recorded step sizes or None)``; ``steps`` as for :func:`_phase_solve`
+    (``None``, ``"record"``, or a :class:`StepRecord` to replay)."""
     lay = program.layout
     s = program.structure
     n = len(lay.event_names)
+    replay = isinstance(steps, StepRecord)
 
-    def slot(carry, k):
+    def slot(carry, xs):
+        k, sizes = xs
         t, y, models, values, fired, last_primary, done, ref_values, ref_set, history, status = carry
         first = k == 0
         monitored = seq.monitored_mask(s, fired, last_primary)
         trivial = jnp.any(monitored & (_event_g(program, values, ref_values, ref_set) <= EVENT_TOLERANCE))
         # 1. phase solve (zero length in slot 0: the first event starts the trajectory)
-        sol = _phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, done | trivial | first)
+        sol = _phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, done | trivial | first,
+                           sizes if replay else steps)
         t_e = sol.ts[0][-1]
         y_minus = jax.tree.map(lambda a: a[-1], sol.ys[0])
         history = _record_history(program, history, sol, k, t, t_e, done | first)
@@ -348,7 +423,8 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
                                jnp.where(first, -1, index), t_e)
         solver_result = jnp.where(sol.result == diffrax.RESULTS.event_occurred, 0, sol.result._value)
         row = (index, jnp.where(hit, t_e, jnp.nan), y_minus, y_plus, summary_minus, summary_plus, models,
-               sol.stats["num_steps"], solver_result)
+               sol.stats["num_steps"], solver_result,
+               _step_sizes(sol, t, lay.max_steps) if isinstance(steps, str) else None)
         carry = (t_e, y_plus, models_plus, values_plus, fired, last_primary, done | done_new | failed, ref_values,
                  ref_set, history, status)
         return carry, row
@@ -365,14 +441,14 @@ def _run(program: Program, progress, adjoint) -> MissionResult:
                jnp.full(program.grid.shape, -1, jnp.int32))
     carry = (t, y, models, values0, fired, last_primary, done, jnp.zeros(n_criteria), ref_set, history,
              jnp.asarray(0))
-    carry, rows = jax.lax.scan(slot, carry, jnp.arange(n, dtype=jnp.int32))
+    carry, rows = jax.lax.scan(slot, carry, (jnp.arange(n, dtype=jnp.int32), steps.sizes if replay else None))
     t_f, y_f, _, _, fired, _, done, _, _, (states, owner), status = carry
-    index, time, minus, plus, sm, sp, phase_models, steps, result_codes = rows
+    index, time, minus, plus, sm, sp, phase_models, num_steps, result_codes, recorded = rows
     history = _history_outputs(program, states, owner, phase_models)
     event_time = jnp.full(n, jnp.nan).at[jnp.where(index >= 0, index, n)].set(time, mode="drop")
     status = jnp.where((status == 0) & ~fired[s.last_op], 1, status)
-    log = EventLog(index, time, minus, plus, sm, sp, steps, result_codes)
-    return MissionResult(status, t_f, y_f, fired, event_time, log, program.grid, history)
+    log = EventLog(index, time, minus, plus, sm, sp, num_steps, result_codes)
+    return MissionResult(status, t_f, y_f, fired, event_time, log, program.grid, history), recorded
 
 
 def _history_outputs(program: Program, states, owner, phase_models):
