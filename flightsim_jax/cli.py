@@ -2,7 +2,8 @@
 ``flightsim montecarlo DECK --samples N [--chunk B] [--seed S] [--out DIR]``, ``flightsim montecarlo report DIR``,
 ``flightsim montecarlo rerun DIR --sample I``,
 ``flightsim lincov DECK [--of OUTPUT ...] [--out DIR]``,
-``flightsim target DECK [--out DIR]``, ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
+``flightsim target DECK [--out DIR]``, ``flightsim optimize DECK [--out DIR]``,
+``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``); ``run``
 ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies.
@@ -199,6 +200,55 @@ def cmd_target(args) -> int:
     return 0 if res.converged else 4
 
 
+def cmd_optimize(args) -> int:
+    """Optimise the deck's ``[optimization]`` section (SLSQP); print the iteration table; write the optimised deck."""
+    import os
+    from pathlib import Path
+
+    from .mission.deck import load_deck
+    from .studies import optimization as op
+
+    deck = Path(args.deck)
+    spec = load_deck(deck)
+    if spec.optimization is None:
+        raise InputError(f"{deck}: optimization: missing (the deck has no [optimization] section)")
+    t0 = time.perf_counter()
+    prep = op.prepare(spec, op.problem_from_deck(spec.optimization))
+    obj = prep.problem.objective
+    print(f"mission {spec.name!r}: {len(prep.paths)} varies, {obj.sense} {obj.label}, {len(prep.labels)} "
+          f"constraints, SLSQP, Jacobian by {'jacfwd' if prep.mode == 'forward' else 'jacrev'} "
+          f"— prepared in {time.perf_counter() - t0:.1f} s")
+    print("compiling the quantities and their Jacobian (the first row's time includes it) …", flush=True)
+    first = [True]
+
+    def show(it):
+        print(op.format_iteration(it, prep.labels, header=first[0]), flush=True)
+        first[0] = False
+
+    res = op.solve(prep, callback=show)
+    print(f"\nstatus: {res.status_message}: {res.message}; {len(res.iterations) - 1} iterations, {res.evaluations} "
+          f"mission evaluations (each with its Jacobian); compile + first evaluation {res.compile_seconds:.1f} s; "
+          f"load {os.getloadavg()[0]:.1f}")
+    print(f"objective ({obj.sense} {obj.label}): {res.objective!r}; "
+          f"{'feasible' if res.feasible else 'INFEASIBLE'} (worst violation {res.violation:.3g} tolerances)")
+    print(f"\n{'vary':<40}{'start':>22}{'optimised':>22}")
+    for p, a, b in zip(res.paths, prep.compiled.start, res.values):
+        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+    if prep.problem.constraints:
+        print(f"\n{'constraint':<32}{'bound':>24}{'achieved':>22}{'tolerance':>12}")
+    for c, v in zip(prep.problem.constraints, res.achieved):
+        bound = (f"= {c.equal:.12g}" if c.equal is not None else
+                 f"{'' if c.lower is None else f'>= {c.lower:.6g} '}{'' if c.upper is None else f'<= {c.upper:.6g}'}")
+        print(f"{c.label:<32}{bound:>24}{float(v):>22.12g}{c.tolerance:>12.3g}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        written = out / f"{deck.stem}_optimized.toml"
+        written.write_text(op.optimized_deck_text(deck.read_text(), spec, res))
+        print(f"\nwrote {written} (the deck with the {'optimised' if res.converged else 'best feasible'} values)")
+    return 0 if res.converged else 4
+
+
 def cmd_sensitivity(args) -> int:
     """Derivatives of final quantities w.r.t. the deck's numeric inputs: ranked table and CSV."""
     import os
@@ -312,6 +362,10 @@ def main(argv=None) -> int:
     tgt.add_argument("deck", help="TOML mission deck with a [targeting] section")
     tgt.add_argument("--out", help="directory for the targeted deck (DECK_targeted.toml)")
     tgt.set_defaults(func=cmd_target)
+    opt = sub.add_parser("optimize", help="solve the deck's [optimization] section (vary / minimise subject to)")
+    opt.add_argument("deck", help="TOML mission deck with an [optimization] section")
+    opt.add_argument("--out", help="directory for the optimised deck (DECK_optimized.toml)")
+    opt.set_defaults(func=cmd_optimize)
     sen = sub.add_parser("sensitivity", help="derivatives of final quantities w.r.t. every numeric deck input")
     sen.add_argument("deck", help="TOML mission deck")
     sen.add_argument("--of", action="append", metavar="QUANTITY@EVENT",

@@ -14,6 +14,8 @@ Layout (every key is checked; an unknown key is an error naming its path)::
       [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees)
     [[dispersions]]  path (paths), distribution, mode, ... (Monte Carlo studies: flightsim_jax.studies.dispersions)
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
+    [optimization]   vary / objective / constraint (:func:`flightsim_jax.studies.optimization.problem_from_deck`);
+                     ``run`` ignores it
 """
 
 import tomllib
@@ -22,7 +24,7 @@ from pathlib import Path
 from .._checks import InputError, deck_error, did_you_mean
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
-_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting"}
+_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting", "optimization"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -92,6 +94,7 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
         dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
         targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
+        optimization=dict(_table("optimization", data["optimization"])) if "optimization" in data else None,
     )
 
 

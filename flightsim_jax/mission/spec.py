@@ -97,3 +97,4 @@ class MissionSpec:
     description: str = ""
     dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission
     targeting: dict | None = None  # the deck's [targeting] table, as given (flightsim_jax.studies.targeting reads it)
+    optimization: dict | None = None  # the deck's [optimization] table, as given (flightsim_jax.studies.optimization)

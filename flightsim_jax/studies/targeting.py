@@ -55,7 +55,14 @@ STATE_QUANTITIES = {
 summary quantities. Circular orbit of radius R: ``radius = R``, ``radial_velocity = 0``,
 ``horizontal_velocity = sqrt(mu/R)``: three smooth conditions, where the apsides (or the eccentricity, a norm)
 have a kink at the circle that a Newton iteration cannot pass quadratically."""
-QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES)
+JUMP_QUANTITIES = {
+    "delta_v": lambda minus, plus: safe_norm(plus.v - minus.v),  # |v⁺ - v⁻| [m/s], ECI: the impulsive Δv at t⁰
+    "mass_drop": lambda minus, plus: minus.m - plus.m,  # m⁻ - m⁺ [kg]: jettison and delta_mass at t⁰
+}
+"""Achieve quantities that are jumps across an event (t⁻ to t⁺; ``side`` is ignored, ``event`` cannot be the end):
+e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn events (an optimisation
+objective, :mod:`flightsim_jax.studies.optimization`)."""
+QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES) + tuple(JUMP_QUANTITIES)
 
 METHODS = ("newton", "levenberg-marquardt")
 JACOBIANS = ("auto", "forward", "reverse")
@@ -79,8 +86,8 @@ class Vary:
 
 @dataclasses.dataclass(frozen=True)
 class Achieve:
-    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY` or of
-    :data:`STATE_QUANTITIES`) at
+    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`, of
+    :data:`STATE_QUANTITIES` or of :data:`JUMP_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁻ of the
     event that ended it); ``desired`` and ``tolerance`` in the quantity's SI units."""
 
@@ -225,68 +232,105 @@ class Prepared:
         return tuple(v.path for v in self.problem.vary)
 
 
-def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
-    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
-    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
-    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
+def build_program(spec, program=None):
+    """``(spec, program)``: without ``program``, the deck built without its output grid (achieved quantities come
+    from the event log), so that every study of a mission shares one compiled Jacobian."""
     from ..mission.build import build_mission
 
     if program is None:
         spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
         program = build_mission(spec)
-    names = program.layout.event_names
-    if not problem.vary:
-        raise deck_error("targeting.vary", "missing (at least one vary)")
-    if not problem.achieve:
-        raise deck_error("targeting.achieve", "missing (at least one achieve)")
-    paths = [v.path for v in problem.vary]
+    return spec, program
+
+
+def resolve_varies(spec, varies, program, section="targeting"):
+    """Check ``varies`` (:class:`Vary`) against the mission and resolve their paths: ``(resolution, start, scale,
+    lower, upper)``, the bounds scaled (``x = (value - start) / scale``; -inf/inf where none). InputError naming
+    ``{section}.vary[i]``; no compile. Shared by targeting and optimisation."""
+    if not varies:
+        raise deck_error(f"{section}.vary", "missing (at least one vary)")
+    paths = [v.path for v in varies]
     for i, p in enumerate(paths):
         if paths.index(p) != i:
-            raise deck_error(f"targeting.vary[{i}].path", f"{p!r} is varied twice")
+            raise deck_error(f"{section}.vary[{i}].path", f"{p!r} is varied twice")
     try:
         resolution = resolve(spec, paths, program)
     except InputError as err:
         i = next((i for i, p in enumerate(paths) if p in str(err)), None)
-        raise InputError(f"targeting.vary[{i}].path: {err}" if i is not None else str(err)) from None
+        raise InputError(f"{section}.vary[{i}].path: {err}" if i is not None else str(err)) from None
     start = np.array([float(np.asarray(n)) for n in resolution.nominal])
-    scale = np.array([v.scale for v in problem.vary], dtype=float)
+    scale = np.array([v.scale for v in varies], dtype=float)
     lower = np.full(len(paths), -np.inf)
     upper = np.full(len(paths), np.inf)
-    for i, v in enumerate(problem.vary):
+    for i, v in enumerate(varies):
         if v.scale <= 0 or not np.isfinite(v.scale):
-            raise deck_error(f"targeting.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
+            raise deck_error(f"{section}.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
         if v.lower is not None:
             lower[i] = (v.lower - start[i]) / scale[i]
         if v.upper is not None:
             upper[i] = (v.upper - start[i]) / scale[i]
         if not (lower[i] <= 0.0 <= upper[i]):
-            raise deck_error(f"targeting.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
+            raise deck_error(f"{section}.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
                              f"{float(start[i])!r} of {v.path}")
+    return resolution, start, scale, lower, upper
+
+
+def quantity_layout(path, quantity, event, side, names):
+    """One achieved quantity checked against the mission (InputError naming ``path.quantity``, ``path.event`` or
+    ``path.side``): ``(event index or -1 for the end, side, quantity)``, the layout :func:`achieved_values`
+    reads. The one definition of "an achieved quantity", shared by targeting's achieves and optimisation's
+    objective and constraints."""
+    if quantity not in QUANTITIES:
+        raise deck_error(f"{path}.quantity", f"unknown achieve quantity {quantity!r} (quantities: "
+                         f"{list(QUANTITIES)}){did_you_mean(quantity, QUANTITIES)}")
+    if event != END and event not in names:
+        raise deck_error(f"{path}.event", f"unknown event {event!r} (events: {list(names)} or 'end')"
+                         f"{did_you_mean(event, names)}")
+    if side not in SIDES:
+        raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {side!r}")
+    if quantity in JUMP_QUANTITIES:
+        if event == END:
+            raise deck_error(f"{path}.event", f"{quantity!r} is a jump across an event (t⁻ to t⁺): name the event")
+        if event == names[0]:
+            raise deck_error(f"{path}.event", f"the first event ({names[0]}) has no t⁻, so no jump {quantity!r}")
+    elif event == names[0] and side == "minus":
+        raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
+    return (-1 if event == END else names.index(event)), side, quantity
+
+
+def choose_mode(jacobian, n, m):
+    """``"forward"`` (jacfwd: n tangents) when ``n <= m``, else ``"reverse"`` (jacrev: m rows), unless
+    ``jacobian`` names one."""
+    if jacobian == "auto":
+        return "forward" if n <= m else "reverse"
+    return jacobian
+
+
+def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
+    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
+    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
+    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
+    spec, program = build_program(spec, program)
+    names = program.layout.event_names
+    if not problem.vary:
+        raise deck_error("targeting.vary", "missing (at least one vary)")
+    if not problem.achieve:
+        raise deck_error("targeting.achieve", "missing (at least one achieve)")
+    resolution, start, scale, lower, upper = resolve_varies(spec, problem.vary, program, "targeting")
     events, sides, quantities = [], [], []
     for i, a in enumerate(problem.achieve):
         path = f"targeting.achieve[{i}]"
-        if a.quantity not in QUANTITIES:
-            raise deck_error(f"{path}.quantity", f"unknown achieve quantity {a.quantity!r} (quantities: "
-                             f"{list(QUANTITIES)}){did_you_mean(a.quantity, QUANTITIES)}")
-        if a.event != END and a.event not in names:
-            raise deck_error(f"{path}.event", f"unknown event {a.event!r} (events: {list(names)} or 'end')"
-                             f"{did_you_mean(a.event, names)}")
-        if a.side not in SIDES:
-            raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {a.side!r}")
-        if a.event == names[0] and a.side == "minus":
-            raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
+        k, s, q = quantity_layout(path, a.quantity, a.event, a.side, names)
         if not (a.tolerance > 0 and np.isfinite(a.tolerance)):
             raise deck_error(f"{path}.tolerance", f"expected a number > 0, got {a.tolerance!r}")
-        events.append(-1 if a.event == END else names.index(a.event))
-        sides.append(a.side)
-        quantities.append(a.quantity)
+        events.append(k)
+        sides.append(s)
+        quantities.append(q)
     if problem.method not in METHODS:
         raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
     if problem.jacobian not in JACOBIANS:
         raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {problem.jacobian!r}")
-    mode = problem.jacobian
-    if mode == "auto":
-        mode = "forward" if len(problem.vary) <= len(problem.achieve) else "reverse"
+    mode = choose_mode(problem.jacobian, len(problem.vary), len(problem.achieve))
     compiled = _Compiled(resolution, jnp.asarray(start), jnp.asarray(scale),
                          jnp.asarray([a.desired for a in problem.achieve], dtype=float),
                          jnp.asarray([a.tolerance for a in problem.achieve], dtype=float),
@@ -311,7 +355,13 @@ def achieved_values(result, event, side, quantity):
             slot, fired = last, jnp.asarray(True)
         else:
             slot, fired = result.log.slot_of(k)
-        value = STATE_QUANTITIES[q](states.r[slot], states.v[slot]) if q in STATE_QUANTITIES else table[q][slot]
+        if q in JUMP_QUANTITIES:
+            minus_state, plus_state = (jax.tree.map(lambda a: a[slot], st) for st in (result.log.minus, result.log.plus))
+            value = JUMP_QUANTITIES[q](minus_state, plus_state)
+        elif q in STATE_QUANTITIES:
+            value = STATE_QUANTITIES[q](states.r[slot], states.v[slot])
+        else:
+            value = table[q][slot]
         values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
     return jnp.stack(values), jnp.all(jnp.stack(ok))
