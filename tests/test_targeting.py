@@ -375,3 +375,70 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
 SENSITIVITY_RTOL = 6e-15
 """da/d(second burn) by reverse mode against vis-viva, relative. Measured: -1.8e-15 (the burn acts on the final
 state through the state jump alone: the derivative of the logged elements at the jump, exact to rounding)."""
+
+
+# --- batched targeting: dispersed samples, each retargeted, under one vmap ------------------------------
+
+SPEED_SIGMA = 0.003
+"""Relative 1-sigma of the dispersed initial speed of the batched Hohmann test (0.9 % at 3 sigma: orbits of
+eccentricity up to ~2 %, so the first burn fires off the apsis, with a radial velocity)."""
+BATCH = 6
+
+
+def _kepler_state(v0, t):
+    """Radius [m], speed [m/s] and cos(flight-path angle) at time t [s] on the two-body orbit that starts at R1
+    with horizontal speed v0 (an apsis): Kepler's equation (M = E - e sin E, solved by Newton)."""
+    energy = v0 * v0 / 2 - MU / R1
+    a = -MU / (2 * energy)
+    h = R1 * v0
+    e = math.sqrt(max(0.0, 1 - h * h / (MU * a)))
+    mean = math.sqrt(MU / a ** 3) * t + (0.0 if v0 >= math.sqrt(MU / R1) else math.pi)
+    ecc = mean
+    for _ in range(50):
+        ecc -= (ecc - e * math.sin(ecc) - mean) / (1 - e * math.cos(ecc))
+    r = a * (1 - e * math.cos(ecc))
+    v = math.sqrt(MU * (2 / r - 1 / a))
+    return r, v, h / (r * v)
+
+
+def _analytic_burns(v0):
+    """The two tangential burns that take the dispersed orbit (start speed v0) to the circle R2: at 10 s (radius r,
+    speed v, path angle gamma; the burn scales v and keeps gamma) to the speed whose apoapsis is R2 — energy and
+    angular momentum: v'^2 (1 - (r cos gamma / R2)^2) = 2 mu (1/r - 1/R2) — then at that apoapsis to circular speed
+    (vis-viva, a = R2): sqrt(mu / R2) - r v' cos gamma / R2."""
+    r, v, cg = _kepler_state(v0, 10.0)
+    v1 = math.sqrt(2 * MU * (1 / r - 1 / R2) / (1 - (r * cg / R2) ** 2))
+    return v1 - v, math.sqrt(MU / R2) - r * v1 * cg / R2
+
+
+@pytest.fixture(scope="module")
+def batched(hohmann_spec):
+    """The Hohmann deck's targeting under one vmap over BATCH samples of a dispersed initial speed (the jacfwd of
+    the two-vary problem, vmapped: one compile)."""
+    from flightsim_jax.studies import dispersions as disp
+
+    dispersions = (disp.Normal("initial.speed", mode="scale", sigma=SPEED_SIGMA),)
+    prep, dset = tg.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
+    return prep, tg.solve_batched(prep, dset, seed=11, samples=BATCH)
+
+
+BATCH_RTOL = 5e-11
+"""Each sample's burns against the analytic ones of its own dispersed orbit (Kepler to the first burn, then energy
+and angular momentum), relative: 3x the worst measured (first burns <= 2.7e-12, second <= 1.57e-11; 6/6 converged
+in 5 or 6 accepted steps, 8 batched passes; compile + first pass 179 s at load 6.5)."""
+
+
+def test_batched_targeting_retargets_every_dispersed_sample(batched):
+    prep, res = batched
+    speeds = np.asarray(res.dispersed[0])
+    print(f"batched targeting of {BATCH} samples (compile + first pass {res.compile_seconds:.0f} s, total "
+          f"{res.seconds:.0f} s, load {os.getloadavg()}):\n" + tg.format_batched(res))
+    assert res.mode == "forward" and res.values.shape == (BATCH, 2)
+    assert np.all(res.converged), res.status
+    assert np.all(np.abs(res.residual) <= 1.0)
+    assert np.std(speeds) > 0.5 * SPEED_SIGMA * math.sqrt(MU / R1)  # the samples are dispersed
+    rel = np.array([np.array(res.values[i]) / np.array(_analytic_burns(float(speeds[i]))) - 1 for i in range(BATCH)])
+    print(f"dispersed speeds - circular [m/s]: {speeds - math.sqrt(MU / R1)}\nburns vs analytic, relative:\n{rel}\n"
+          f"iterations {res.iterations}")
+    assert np.all(np.abs(rel) < BATCH_RTOL), rel
+    assert 1 <= res.iterations.max() <= prep.problem.max_iterations
