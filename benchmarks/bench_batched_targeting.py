@@ -36,6 +36,7 @@ def main():
     ap.add_argument("--deck", default=str(resources.files("flightsim_jax").joinpath("missions/four_stage.toml")))
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chunk", type=int, default=32, help="samples per vmapped solve (one compile for all chunks)")
     args = ap.parse_args()
     env = report_environment()
     spec = load_deck(args.deck)
@@ -43,15 +44,25 @@ def main():
     print(f"{args.samples} samples, {len(dset.paths)} dispersed paths; {len(prep.paths)} varies, {len(prep.labels)} "
           f"achieves, Jacobian by {prep.mode} mode; load {load()}", flush=True)
     t = time.perf_counter()
-    res = tg.solve_batched(prep, dset, seed=args.seed, samples=args.samples,
-                           callback=lambda k, a, m: print(f"pass {k}: {a} samples iterating, max |r| {m:.3e} "
-                                                          f"({time.perf_counter() - t:.0f} s, load {load()})",
-                                                          flush=True))
+    parts = []
+    for c0 in range(0, args.samples, args.chunk):
+        idx = np.arange(c0, min(c0 + args.chunk, args.samples))
+        idx = np.concatenate([idx, np.full(args.chunk - idx.size, idx[-1])])  # pad the last chunk (one shape)
+        part = tg.solve_batched(prep, dset, seed=args.seed, indices=idx,
+                                callback=lambda k, a, m: print(f"  pass {k}: {a} samples iterating, max |r| {m:.3e} "
+                                                               f"({time.perf_counter() - t:.0f} s, load {load()})",
+                                                               flush=True))
+        keep = min(args.chunk, args.samples - c0)
+        parts.append((part, keep))
+        print(f"chunk {c0 // args.chunk}: {int(part.converged[:keep].sum())}/{keep} converged, {part.passes} passes, "
+              f"{time.perf_counter() - t:.0f} s (load {load()})", flush=True)
+    res = merge(parts)
     wall = time.perf_counter() - t
     print("\n" + tg.format_batched(res))
     row("compile + first batched pass [s]", f"{res.compile_seconds:.0f}")
     row("wall, all passes [s]", f"{wall:.0f}   (load {load()})")
-    row("per pass after the first [s]", f"{(wall - res.compile_seconds) / max(res.passes - 1, 1):.1f}")
+    row("per batched pass, after the compile [s]", f"{(wall - res.compile_seconds) / max(res.passes - 1, 1):.1f}"
+        f"   ({args.chunk} samples per pass)")
     worst = np.max(np.abs(res.residual[res.converged]), axis=0) if res.converged.any() else np.full(len(prep.labels), np.nan)
     for label, w, a in zip(prep.labels, worst, prep.problem.achieve):
         row(f"  worst |achieved - desired| of the converged, {label}", f"{w * a.tolerance:.3e}")
@@ -65,6 +76,21 @@ def main():
         statuses={int(s): int(np.sum(res.status == s)) for s in set(res.status.tolist())},
         iterations=dict(zip(*[a.tolist() for a in np.unique(its, return_counts=True)])) if its.size else {},
         passes=res.passes, active=res.active, compile_s=res.compile_seconds, wall_s=wall))
+
+
+def merge(parts):
+    """One result from the chunks' (padding dropped); ``passes`` summed, ``active`` concatenated per chunk,
+    ``compile_seconds`` the first chunk's (compile + first pass)."""
+    import dataclasses
+
+    first = parts[0][0]
+    cat = lambda name: np.concatenate([getattr(p, name)[:k] for p, k in parts])
+    return dataclasses.replace(
+        first, status=cat("status"), iterations=cat("iterations"), values=cat("values"), achieved=cat("achieved"),
+        residual=cat("residual"), condition=cat("condition"), indices=cat("indices"),
+        dispersed=tuple(np.concatenate([np.asarray(p.dispersed[j])[:k] for p, k in parts]) for j in
+                        range(len(first.dispersed))),
+        passes=sum(p.passes for p, _ in parts), active=[a for p, _ in parts for a in p.active])
 
 
 if __name__ == "__main__":

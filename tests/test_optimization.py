@@ -11,6 +11,7 @@ import io
 import math
 import os
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,82 +27,7 @@ R1, R2 = 7.0e6, 4.2e7  # circular orbit radii [m]
 DV1 = math.sqrt(MU / R1) * (math.sqrt(2 * R2 / (R1 + R2)) - 1)  # Hohmann burns, vis-viva [m/s]
 DV2 = math.sqrt(MU / R2) * (1 - math.sqrt(2 * R1 / (R1 + R2)))
 
-HOHMANN_OPT = f"""
-[mission]
-name = "hohmann-optimisation"
-[initial]
-latitude_deg = 0.0
-longitude_deg = 0.0
-altitude_m = {R1 - 6378137.0!r}
-mass_kg = 100.0
-speed = {math.sqrt(MU / R1)!r}
-flight_path_angle_deg = 0.0
-heading_deg = 90.0
-[solver]
-solver = "dopri8"
-rtol = 1e-12
-atol = 1e-9
-t_max = 1.0e5
-[output]
-dt = 0.0
-quantities = []
-[[events]]
-name = "start"
-[events.inputs.earth]
-model = "wgs84"
-omega = 0.0
-[events.inputs.gravity]
-model = "point_mass"
-gm = {MU!r}
-[[events]]
-name = "burn1"
-criteria = [{{ quantity = "time", since = "start", target = 10.0, scale = 10.0 }}]
-delta_v = [2300.0, 0.0, 0.0]
-[[events]]
-name = "climb"
-criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.01, scale = 0.01 }}]
-[[events]]
-name = "burn2"
-criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.002, direction = "falling", scale = 0.01 }}]
-delta_v = [1500.0, 0.0, 50.0]
-[[events]]
-name = "end"
-criteria = [{{ quantity = "time", since = "burn2", target = 100.0, scale = 10.0 }}]
-
-[optimization]
-max_iterations = 60
-ftol = 1e-9
-[optimization.objective]
-sense = "minimize"
-scale = 100.0                 # [m/s]
-terms = [{{ quantity = "delta_v", event = "burn1" }}, {{ quantity = "delta_v", event = "burn2" }}]
-[[optimization.vary]]
-path = "events.burn1.delta_v[0]"
-scale = 100.0
-[[optimization.vary]]
-path = "events.burn2.delta_v[0]"
-scale = 100.0
-[[optimization.vary]]
-path = "events.burn2.delta_v[2]"
-scale = 100.0
-[[optimization.vary]]
-path = "events.burn2.criteria[0].target"
-scale = 1.0e-3
-lower = -0.005
-upper = 0.005
-[[optimization.constraint]]
-quantity = "radius"
-equal = {R2!r}
-tolerance = 1e-2
-[[optimization.constraint]]
-quantity = "radial_velocity"
-equal = 0.0
-tolerance = 1e-5
-[[optimization.constraint]]
-quantity = "horizontal_velocity"
-equal = {math.sqrt(MU / R2)!r}
-tolerance = 1e-5
-"""
+HOHMANN_OPT = (Path(__file__).resolve().parents[1] / "notebooks" / "hohmann_optimization.toml").read_text()  # the notebook's
 """Circle R1 -> circle R2 with two impulsive burns (VNB frame), minimum total Δv (the sum of |v⁺ - v⁻| over both
 burns). Free: the first burn (along the velocity), the second burn's along-velocity and in-plane (binormal)
 components and where it fires (the inertial flight-path angle falling through a target: before or after the

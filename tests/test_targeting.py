@@ -14,6 +14,7 @@ import json
 import math
 import os
 import tomllib
+from pathlib import Path
 from importlib import resources
 
 import numpy as np
@@ -30,67 +31,7 @@ DV1 = math.sqrt(MU / R1) * (math.sqrt(2 * R2 / (R1 + R2)) - 1)  # Hohmann burns,
 DV2 = math.sqrt(MU / R2) * (1 - math.sqrt(2 * R1 / (R1 + R2)))
 BUNDLED = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 
-HOHMANN = f"""
-[mission]
-name = "hohmann"
-[initial]
-latitude_deg = 0.0
-longitude_deg = 0.0
-altitude_m = {R1 - 6378137.0!r}
-mass_kg = 100.0
-speed = {math.sqrt(MU / R1)!r}
-flight_path_angle_deg = 0.0
-heading_deg = 90.0
-[solver]
-solver = "dopri8"
-rtol = 1e-12
-atol = 1e-9
-t_max = 1.0e5
-[output]
-dt = 0.0
-quantities = []
-[[events]]
-name = "start"
-[events.inputs.earth]
-model = "wgs84"
-omega = 0.0
-[events.inputs.gravity]
-model = "point_mass"
-gm = {MU!r}
-[[events]]
-name = "burn1"
-criteria = [{{ quantity = "time", since = "start", target = 10.0, scale = 10.0 }}]
-delta_v = [2000.0, 0.0, 0.0]
-delta_mass = 1.0
-[[events]]
-name = "climb"
-criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.01, scale = 0.01 }}]
-[[events]]
-name = "burn2"
-criteria = [{{ quantity = "inertial_flight_path_angle", target = 0.0, direction = "falling", scale = 0.01 }}]
-delta_v = [1000.0, 0.0, 0.0]
-[[events]]
-name = "end"
-criteria = [{{ quantity = "time", since = "burn2", target = 100.0, scale = 10.0 }}]
-
-[targeting]
-[[targeting.vary]]
-path = "events.burn1.delta_v[0]"
-scale = 100.0
-[[targeting.vary]]
-path = "events.burn2.delta_v[0]"
-scale = 100.0
-[[targeting.achieve]]
-quantity = "apoapsis_radius"
-event = "burn2"
-side = "minus"
-desired = {R2!r}
-tolerance = 1e-3
-[[targeting.achieve]]
-quantity = "semi_major_axis"
-desired = {R2!r}
-tolerance = 1e-3
-"""
+HOHMANN = (Path(__file__).resolve().parents[1] / "notebooks" / "hohmann_targeting.toml").read_text()  # also the notebook's
 """Circle R1 -> circle R2 with two impulsive burns along the velocity (VNB frame): the first 10 s after the
 start, the second at the transfer's apoapsis (the inertial flight-path angle falling through zero, after it has
 climbed through 0.01 rad). Achieved: the transfer's apoapsis radius at t⁻ of the second burn and the final
