@@ -40,6 +40,7 @@ SLOWEST_FIRST = (
     "test_executive.py",
     "test_gradients.py",
     "test_lincov.py",
+    "test_optimization.py",
     "test_notebook.py",
     "test_guided_ascent.py",
     "test_cli.py",
