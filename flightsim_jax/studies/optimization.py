@@ -24,6 +24,14 @@ inequality constraints and bounds directly. ``trust-constr`` (an interior-point 
 needs several times more evaluations to reach the same tolerance on problems of this size. IPOPT (cyipopt) is not
 installed in this environment.
 
+**Stopping.** SLSQP's own test (``ftol`` as its ``acc``: the objective change *and* the sum of constraint
+violations, in tolerance units, below it) cannot be met when the mission's own integration noise in a constrained
+quantity exceeds ``ftol`` tolerances (measured on the Hohmann problem: radius noise ~1e-4 m under rtol 1e-12). So
+the run also stops, converged, at two successive SLSQP iterates that are both feasible (every constraint within
+its tolerance) and whose objectives differ by less than ``ftol`` objective-scale units (a callback raising
+``StopIteration``). Choose ``ftol`` well below the objective's flat directions: on the Hohmann problem the
+objective changes by ~6e-6 m/s per iteration along the nearly flat path-angle direction, far from the optimum.
+
 **Failure is a status, not an exception**: every evaluated point is kept; the result is SLSQP's last point when
 it converged feasible, else the best feasible point seen (lowest objective with every constraint within its
 tolerance), else the least infeasible one, with :data:`STATUS` saying what happened.
@@ -132,7 +140,7 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
         [optimization]
         method = "slsqp"
         max_iterations = 100
-        ftol = 1e-10                 # SLSQP's stopping tolerance, in objective-scale units
+        ftol = 1e-10                 # stopping tolerance, objective-scale units (see "Stopping" above)
         jacobian = "auto"            # "forward" (jacfwd), "reverse" (jacrev); auto: by the problem's shape
         [optimization.objective]
         sense = "maximize"           # or "minimize"

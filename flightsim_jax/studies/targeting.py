@@ -24,6 +24,14 @@ norm grows) and ``"levenberg-marquardt"`` (damped steps ``(J^T J + lambda I) dx 
 gain-ratio update of lambda). Bounds clip each trial point to the box. A target that cannot be reached
 ends with a status and the best point found, never an exception.
 
+**Batched targeting** (:func:`prepare_batched`, :func:`solve_batched`): the same iteration for every sample of the
+deck's ``[[dispersions]]`` at once. One compiled function ``vmap`` s the value-and-Jacobian over the samples'
+dispersed values (the dispersion resolution applied to the Program, then the varies); the Gauss-Newton step is
+``jnp.linalg.lstsq`` under ``vmap``. The loop stays on the host with a fixed batch: per sample, a step is accepted
+when the residual norm drops, else halved; a converged (or stalled, or failed) sample freezes, and later passes
+evaluate it at its frozen point — under ``vmap`` every pass costs the whole batch, so the loop runs until the
+slowest sample stops, and the result reports the per-sample iteration counts and statuses.
+
 Reference: GMAT's DifferentialCorrector (Newton-Raphson on forward differences) is the baseline this replaces;
 J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed. (Springer, 2006), ch. 10 (Gauss-Newton,
 Levenberg-Marquardt).
