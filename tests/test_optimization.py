@@ -91,19 +91,22 @@ def test_flightsim_optimize_prints_the_table_and_writes_the_deck(hohmann, tmp_pa
 
 
 def test_iteration_limit_ends_with_a_status_and_the_best_feasible_point(hohmann):
-    """Three SLSQP iterations (from the same start; no new compile): no exception, status "iteration limit", and the
-    point returned is the best feasible one evaluated: feasible, its objective above the optimum (the flat
-    direction, the second burn's path angle, is still at ~0.002 rad after three iterations)."""
+    """Six SLSQP iterations (from the same start; no new compile): no exception, status "iteration limit", and the
+    point returned is the best feasible one evaluated (iterations 3 to 6 are feasible, their objectives still
+    falling along the flat direction, the second burn's path angle at ~0.002 rad): feasible, the lowest objective
+    among the feasible iterates, above the optimum."""
     prep, best = hohmann
-    short = dataclasses.replace(prep, problem=dataclasses.replace(prep.problem, max_iterations=3))
+    short = dataclasses.replace(prep, problem=dataclasses.replace(prep.problem, max_iterations=6))
     res = op.solve(short)
-    print(f"3 iterations: {res.status_message} ({res.message}); objective {res.objective!r} (optimum "
-          f"{best.objective!r}), violation {res.violation:.3g}, values {res.values}")
+    feasible = [it.objective for it in res.iterations if it.violation <= 1.0]
+    print(f"6 iterations: {res.status_message} ({res.message}); objective {res.objective!r} (optimum "
+          f"{best.objective!r}), violation {res.violation:.3g}, values {res.values}; feasible iterates' objectives "
+          f"{feasible}")
     assert res.status == 1 and not res.converged
     assert res.feasible and res.violation <= 1.0
     assert res.objective > best.objective + 1e-3
-    feasible = [it.objective for it in res.iterations if it.violation <= 1.0]
-    assert feasible and res.objective <= min(feasible)
+    assert len(feasible) >= 2 and max(feasible) > min(feasible)
+    assert res.objective <= min(feasible)
 
 
 # --- bad input: refused, naming the field, before any compile ---------------------------------------
