@@ -5,6 +5,8 @@ Compiled programs, shared through module-scoped fixtures:
 - a two-body Hohmann transfer (a deck of its own, impulsive burns): the forward-mode Jacobian (two varies, two
   achieves) and the reverse-mode one (a third vary that moves nothing, for the zero-column refusal and the
   forward/reverse comparison);
+- the same deck's targeting vmapped over six dispersed samples (batched targeting: one compile of the vmapped
+  jacfwd, ~180 s cold at load 6.5);
 - the bundled four-stage mission: the reverse-mode Jacobian of its ``[targeting]`` section (six varies, four
   achieves), compiled once by ``flightsim target`` and reused by the test that calls it again; and one forward
   run (``flightsim run`` of the written deck).
@@ -14,8 +16,8 @@ import json
 import math
 import os
 import tomllib
-from pathlib import Path
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
