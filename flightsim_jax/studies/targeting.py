@@ -24,6 +24,14 @@ norm grows) and ``"levenberg-marquardt"`` (damped steps ``(J^T J + lambda I) dx 
 gain-ratio update of lambda). Bounds clip each trial point to the box. A target that cannot be reached
 ends with a status and the best point found, never an exception.
 
+**Batched targeting** (:func:`prepare_batched`, :func:`solve_batched`): the same iteration for every sample of the
+deck's ``[[dispersions]]`` at once. One compiled function ``vmap`` s the value-and-Jacobian over the samples'
+dispersed values (the dispersion resolution applied to the Program, then the varies); the Gauss-Newton step is
+``jnp.linalg.lstsq`` under ``vmap``. The loop stays on the host with a fixed batch: per sample, a step is accepted
+when the residual norm drops, else halved; a converged (or stalled, or failed) sample freezes, and later passes
+evaluate it at its frozen point — under ``vmap`` every pass costs the whole batch, so the loop runs until the
+slowest sample stops, and the result reports the per-sample iteration counts and statuses.
+
 Reference: GMAT's DifferentialCorrector (Newton-Raphson on forward differences) is the baseline this replaces;
 J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed. (Springer, 2006), ch. 10 (Gauss-Newton,
 Levenberg-Marquardt).
@@ -55,7 +63,14 @@ STATE_QUANTITIES = {
 summary quantities. Circular orbit of radius R: ``radius = R``, ``radial_velocity = 0``,
 ``horizontal_velocity = sqrt(mu/R)``: three smooth conditions, where the apsides (or the eccentricity, a norm)
 have a kink at the circle that a Newton iteration cannot pass quadratically."""
-QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES)
+JUMP_QUANTITIES = {
+    "delta_v": lambda minus, plus: safe_norm(plus.v - minus.v),  # |v⁺ - v⁻| [m/s], ECI: the impulsive Δv at t⁰
+    "mass_drop": lambda minus, plus: minus.m - plus.m,  # m⁻ - m⁺ [kg]: jettison and delta_mass at t⁰
+}
+"""Achieve quantities that are jumps across an event (t⁻ to t⁺; ``side`` is ignored, ``event`` cannot be the end):
+e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn events (an optimisation
+objective, :mod:`flightsim_jax.studies.optimization`)."""
+QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES) + tuple(JUMP_QUANTITIES)
 
 METHODS = ("newton", "levenberg-marquardt")
 JACOBIANS = ("auto", "forward", "reverse")
@@ -79,8 +94,8 @@ class Vary:
 
 @dataclasses.dataclass(frozen=True)
 class Achieve:
-    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY` or of
-    :data:`STATE_QUANTITIES`) at
+    """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`, of
+    :data:`STATE_QUANTITIES` or of :data:`JUMP_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁻ of the
     event that ended it); ``desired`` and ``tolerance`` in the quantity's SI units."""
 
@@ -225,68 +240,105 @@ class Prepared:
         return tuple(v.path for v in self.problem.vary)
 
 
-def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
-    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
-    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
-    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
+def build_program(spec, program=None):
+    """``(spec, program)``: without ``program``, the deck built without its output grid (achieved quantities come
+    from the event log), so that every study of a mission shares one compiled Jacobian."""
     from ..mission.build import build_mission
 
     if program is None:
         spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
         program = build_mission(spec)
-    names = program.layout.event_names
-    if not problem.vary:
-        raise deck_error("targeting.vary", "missing (at least one vary)")
-    if not problem.achieve:
-        raise deck_error("targeting.achieve", "missing (at least one achieve)")
-    paths = [v.path for v in problem.vary]
+    return spec, program
+
+
+def resolve_varies(spec, varies, program, section="targeting"):
+    """Check ``varies`` (:class:`Vary`) against the mission and resolve their paths: ``(resolution, start, scale,
+    lower, upper)``, the bounds scaled (``x = (value - start) / scale``; -inf/inf where none). InputError naming
+    ``{section}.vary[i]``; no compile. Shared by targeting and optimisation."""
+    if not varies:
+        raise deck_error(f"{section}.vary", "missing (at least one vary)")
+    paths = [v.path for v in varies]
     for i, p in enumerate(paths):
         if paths.index(p) != i:
-            raise deck_error(f"targeting.vary[{i}].path", f"{p!r} is varied twice")
+            raise deck_error(f"{section}.vary[{i}].path", f"{p!r} is varied twice")
     try:
         resolution = resolve(spec, paths, program)
     except InputError as err:
         i = next((i for i, p in enumerate(paths) if p in str(err)), None)
-        raise InputError(f"targeting.vary[{i}].path: {err}" if i is not None else str(err)) from None
+        raise InputError(f"{section}.vary[{i}].path: {err}" if i is not None else str(err)) from None
     start = np.array([float(np.asarray(n)) for n in resolution.nominal])
-    scale = np.array([v.scale for v in problem.vary], dtype=float)
+    scale = np.array([v.scale for v in varies], dtype=float)
     lower = np.full(len(paths), -np.inf)
     upper = np.full(len(paths), np.inf)
-    for i, v in enumerate(problem.vary):
+    for i, v in enumerate(varies):
         if v.scale <= 0 or not np.isfinite(v.scale):
-            raise deck_error(f"targeting.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
+            raise deck_error(f"{section}.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
         if v.lower is not None:
             lower[i] = (v.lower - start[i]) / scale[i]
         if v.upper is not None:
             upper[i] = (v.upper - start[i]) / scale[i]
         if not (lower[i] <= 0.0 <= upper[i]):
-            raise deck_error(f"targeting.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
+            raise deck_error(f"{section}.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
                              f"{float(start[i])!r} of {v.path}")
+    return resolution, start, scale, lower, upper
+
+
+def quantity_layout(path, quantity, event, side, names):
+    """One achieved quantity checked against the mission (InputError naming ``path.quantity``, ``path.event`` or
+    ``path.side``): ``(event index or -1 for the end, side, quantity)``, the layout :func:`achieved_values`
+    reads. The one definition of "an achieved quantity", shared by targeting's achieves and optimisation's
+    objective and constraints."""
+    if quantity not in QUANTITIES:
+        raise deck_error(f"{path}.quantity", f"unknown achieve quantity {quantity!r} (quantities: "
+                         f"{list(QUANTITIES)}){did_you_mean(quantity, QUANTITIES)}")
+    if event != END and event not in names:
+        raise deck_error(f"{path}.event", f"unknown event {event!r} (events: {list(names)} or 'end')"
+                         f"{did_you_mean(event, names)}")
+    if side not in SIDES:
+        raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {side!r}")
+    if quantity in JUMP_QUANTITIES:
+        if event == END:
+            raise deck_error(f"{path}.event", f"{quantity!r} is a jump across an event (t⁻ to t⁺): name the event")
+        if event == names[0]:
+            raise deck_error(f"{path}.event", f"the first event ({names[0]}) has no t⁻, so no jump {quantity!r}")
+    elif event == names[0] and side == "minus":
+        raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
+    return (-1 if event == END else names.index(event)), side, quantity
+
+
+def choose_mode(jacobian, n, m):
+    """``"forward"`` (jacfwd: n tangents) when ``n <= m``, else ``"reverse"`` (jacrev: m rows), unless
+    ``jacobian`` names one."""
+    if jacobian == "auto":
+        return "forward" if n <= m else "reverse"
+    return jacobian
+
+
+def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
+    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
+    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
+    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
+    spec, program = build_program(spec, program)
+    names = program.layout.event_names
+    if not problem.vary:
+        raise deck_error("targeting.vary", "missing (at least one vary)")
+    if not problem.achieve:
+        raise deck_error("targeting.achieve", "missing (at least one achieve)")
+    resolution, start, scale, lower, upper = resolve_varies(spec, problem.vary, program, "targeting")
     events, sides, quantities = [], [], []
     for i, a in enumerate(problem.achieve):
         path = f"targeting.achieve[{i}]"
-        if a.quantity not in QUANTITIES:
-            raise deck_error(f"{path}.quantity", f"unknown achieve quantity {a.quantity!r} (quantities: "
-                             f"{list(QUANTITIES)}){did_you_mean(a.quantity, QUANTITIES)}")
-        if a.event != END and a.event not in names:
-            raise deck_error(f"{path}.event", f"unknown event {a.event!r} (events: {list(names)} or 'end')"
-                             f"{did_you_mean(a.event, names)}")
-        if a.side not in SIDES:
-            raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {a.side!r}")
-        if a.event == names[0] and a.side == "minus":
-            raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
+        k, s, q = quantity_layout(path, a.quantity, a.event, a.side, names)
         if not (a.tolerance > 0 and np.isfinite(a.tolerance)):
             raise deck_error(f"{path}.tolerance", f"expected a number > 0, got {a.tolerance!r}")
-        events.append(-1 if a.event == END else names.index(a.event))
-        sides.append(a.side)
-        quantities.append(a.quantity)
+        events.append(k)
+        sides.append(s)
+        quantities.append(q)
     if problem.method not in METHODS:
         raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
     if problem.jacobian not in JACOBIANS:
         raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {problem.jacobian!r}")
-    mode = problem.jacobian
-    if mode == "auto":
-        mode = "forward" if len(problem.vary) <= len(problem.achieve) else "reverse"
+    mode = choose_mode(problem.jacobian, len(problem.vary), len(problem.achieve))
     compiled = _Compiled(resolution, jnp.asarray(start), jnp.asarray(scale),
                          jnp.asarray([a.desired for a in problem.achieve], dtype=float),
                          jnp.asarray([a.tolerance for a in problem.achieve], dtype=float),
@@ -311,7 +363,13 @@ def achieved_values(result, event, side, quantity):
             slot, fired = last, jnp.asarray(True)
         else:
             slot, fired = result.log.slot_of(k)
-        value = STATE_QUANTITIES[q](states.r[slot], states.v[slot]) if q in STATE_QUANTITIES else table[q][slot]
+        if q in JUMP_QUANTITIES:
+            minus_state, plus_state = (jax.tree.map(lambda a: a[slot], st) for st in (result.log.minus, result.log.plus))
+            value = JUMP_QUANTITIES[q](minus_state, plus_state)
+        elif q in STATE_QUANTITIES:
+            value = STATE_QUANTITIES[q](states.r[slot], states.v[slot])
+        else:
+            value = table[q][slot]
         values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
     return jnp.stack(values), jnp.all(jnp.stack(ok))
@@ -600,3 +658,181 @@ def targeted_deck_text(text: str, spec, result: TargetingResult) -> str:
         raise InputError("the targeted deck text does not re-parse to the targeted values (a varied value is given "
                          "in a form the substitution does not handle)")
     return text
+
+
+# --- batched targeting: every dispersed sample retargeted under one vmap ---------------------------------------
+
+BATCH_STATUS = {**STATUS, 1: "iteration budget spent", 2: "stalled (8 halvings of the step did not reduce the residual)"}
+"""Per-sample outcomes of :func:`solve_batched` (0 converged)."""
+
+
+def _batched_residual(x, values, program, c: _Compiled, dres, adjoint):
+    return _residual(x, dres.apply(program, list(values)), c, adjoint)
+
+
+@eqx.filter_jit
+def _batched_value_and_jacobian_forward(x, values, program, c, dres):
+    def one(z, vals):
+        f = lambda z_: (lambda r_, a_: (r_, (r_, a_)))(*_batched_residual(z_, vals, program, c, dres,
+                                                                          diffrax.ForwardMode()))
+        jac, (r, aux) = jax.jacfwd(f, has_aux=True)(z)
+        return r, jac, aux
+
+    return jax.vmap(one)(x, values)
+
+
+@eqx.filter_jit
+def _batched_value_and_jacobian_reverse(x, values, program, c, dres):
+    def one(z, vals):
+        f = lambda z_: (lambda r_, a_: (r_, (r_, a_)))(*_batched_residual(z_, vals, program, c, dres, None))
+        jac, (r, aux) = jax.jacrev(f, has_aux=True)(z)
+        return r, jac, aux
+
+    return jax.vmap(one)(x, values)
+
+
+@jax.jit
+def _batched_step(jac, r):
+    """Per sample: the least-squares / minimum-norm solution of ``J dx = -r`` (``jnp.linalg.lstsq``, batched) and
+    the 2-norm condition number of J from the same SVD."""
+    def one(j, res):
+        dx, _, _, sv = jnp.linalg.lstsq(j, -res)
+        return dx, sv[0] / sv[-1]
+
+    return jax.vmap(one)(jac, r)
+
+
+@dataclasses.dataclass
+class BatchedTargetingResult:
+    """Per sample (leading axis B): ``status`` (:data:`BATCH_STATUS`; 0 converged), ``iterations`` (accepted Newton
+    steps), the final varies [deck units], achieved quantities and residuals [tolerance units], and the dispersed
+    values drawn (one array per dispersed path, leading axis B). ``passes``: batched evaluations of the whole
+    population (each with its Jacobians); ``active``: samples still iterating at each pass (under vmap every pass
+    costs the whole batch: the loop runs until its slowest sample stops)."""
+
+    status: np.ndarray
+    iterations: np.ndarray
+    values: np.ndarray
+    achieved: np.ndarray
+    residual: np.ndarray
+    condition: np.ndarray
+    dispersed: tuple
+    indices: np.ndarray
+    passes: int
+    active: list
+    paths: tuple
+    labels: tuple
+    dispersed_paths: tuple
+    mode: str
+    compile_seconds: float
+    seconds: float
+
+    @property
+    def converged(self) -> np.ndarray:
+        return self.status == 0
+
+
+def prepare_batched(spec, problem: TargetingProblem, dispersions=None):
+    """``(Prepared, DispersionSet)``: the targeting problem (:func:`prepare`) and the deck's ``[[dispersions]]`` (or
+    ``dispersions``) bound to the same Program (:func:`flightsim_jax.studies.dispersions.prepare`). No compile."""
+    from . import dispersions as disp
+
+    prep = prepare(spec, problem)
+    dset = disp.prepare(prep.spec, dispersions, prep.program)
+    if not dset.paths:
+        raise deck_error("dispersions", "missing (batched targeting retargets dispersed samples: give [[dispersions]])")
+    overlap = set(dset.paths) & set(prep.paths)
+    if overlap:
+        raise deck_error("dispersions", f"{sorted(overlap)} both dispersed and varied by the targeting")
+    return prep, dset
+
+
+def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, max_passes=None,
+                  max_halvings=8, callback=None) -> BatchedTargetingResult:
+    """Retarget every dispersed sample (``indices``, or ``range(samples)``, of the study with root ``seed``: the
+    Monte Carlo study's draws) from the deck's values, all under one ``vmap``.
+
+    One compiled, vmapped ``value_and_jacobian`` (``jacfwd``/``jacrev`` as ``prep.mode``) evaluates the whole
+    population per pass; the Gauss-Newton step is batched (``jnp.linalg.lstsq`` under ``vmap``). Per sample: a
+    trial point is accepted when its residual norm drops (then a new full step from its Jacobian), else the step is
+    halved (``max_halvings`` times, then "stalled"); a sample freezes once converged (every ``|r_i| <= 1``), stalled
+    or failed, and its later evaluations are at its frozen point. The iteration budget: ``max_passes`` batched
+    evaluations (default ``2 x max_iterations``) and ``max_iterations`` accepted steps per sample.
+    ``callback(pass, active, max_abs_residual)`` after each pass."""
+    from . import dispersions as disp
+
+    if indices is None:
+        indices = np.arange(int(samples))
+    indices = np.asarray(indices, dtype=np.int64)
+    b, n = indices.size, len(prep.paths)
+    max_iterations = prep.problem.max_iterations
+    max_passes = 2 * max_iterations if max_passes is None else int(max_passes)
+    dispersed = jax.device_get(disp.draw(dset, seed, indices))
+    values_dev = tuple(jnp.asarray(v) for v in dispersed)
+    fn = _batched_value_and_jacobian_forward if prep.mode == "forward" else _batched_value_and_jacobian_reverse
+    lower, upper = prep.lower[None, :], prep.upper[None, :]
+
+    def evaluate(x):
+        r, jac, (ach, status, fired) = jax.device_get(fn(jnp.asarray(x), values_dev, prep.program, prep.compiled,
+                                                         dset.resolution))
+        r, jac, ach = np.asarray(r), np.asarray(jac), np.asarray(ach)
+        ok = (np.asarray(status) == 0) & np.asarray(fired) & np.all(np.isfinite(r), 1) & np.all(np.isfinite(jac), (1, 2))
+        return r, jac, ach, ok
+
+    t0 = time.perf_counter()
+    x = np.zeros((b, n))
+    r, jac, ach, ok = evaluate(x)
+    compile_s = time.perf_counter() - t0
+    status = np.where(ok, -1, 3)  # -1: still iterating
+    status[ok & np.all(np.abs(r) <= 1.0, axis=1)] = 0
+    cost = 0.5 * np.sum(r * r, axis=1)
+    step, cond = (np.asarray(a) for a in jax.device_get(_batched_step(jnp.asarray(np.where(ok[:, None, None], jac, 0.0)),
+                                                                      jnp.asarray(np.where(ok[:, None], r, 0.0)))))
+    iterations = np.zeros(b, dtype=int)
+    halvings = np.zeros(b, dtype=int)
+    active_log = [int(np.sum(status == -1))]
+    passes = 1
+    while np.any(status == -1) and passes < max_passes:
+        active = status == -1
+        x_try = np.where(active[:, None], np.clip(x + step, lower, upper), x)
+        r_t, jac_t, ach_t, ok_t = evaluate(x_try)
+        passes += 1
+        cost_t = np.where(ok_t, 0.5 * np.sum(np.where(ok_t[:, None], r_t, 0.0) ** 2, axis=1), np.inf)
+        better = active & ok_t & (cost_t < cost)
+        x = np.where(better[:, None], x_try, x)
+        r = np.where(better[:, None], r_t, r)
+        jac = np.where(better[:, None, None], jac_t, jac)
+        ach = np.where(better[:, None], ach_t, ach)
+        cost = np.where(better, cost_t, cost)
+        iterations += better
+        new_step, new_cond = (np.asarray(a) for a in jax.device_get(_batched_step(jnp.asarray(jac), jnp.asarray(r))))
+        step = np.where(better[:, None], new_step, np.where(active[:, None], 0.5 * step, step))
+        cond = np.where(better, new_cond, cond)
+        halvings = np.where(better, 0, halvings + (active & ~better))
+        status[better & np.all(np.abs(r) <= 1.0, axis=1)] = 0
+        status[(status == -1) & (halvings >= max_halvings)] = 2
+        status[(status == -1) & (iterations >= max_iterations)] = 1
+        active_log.append(int(np.sum(status == -1)))
+        if callback:
+            callback(passes, active_log[-1], float(np.max(np.abs(r))))
+    status[status == -1] = 1
+    deck_values = np.asarray(prep.compiled.start) + np.asarray(prep.compiled.scale) * x
+    return BatchedTargetingResult(status, iterations, deck_values, ach, r, cond, tuple(dispersed), indices,
+                                  passes, active_log, prep.paths, prep.labels, dset.paths, prep.mode, compile_s,
+                                  time.perf_counter() - t0)
+
+
+def format_batched(res: BatchedTargetingResult) -> str:
+    """Summary: converged fraction, per-status counts, the distribution of accepted iterations, passes."""
+    lines = [f"{int(res.converged.sum())}/{res.status.size} samples converged "
+             f"({100.0 * res.converged.mean():.1f} %) in {res.passes} batched passes ({res.mode} Jacobians)"]
+    for s in sorted(set(res.status.tolist())):
+        lines.append(f"  status {s} ({BATCH_STATUS[s]}): {int(np.sum(res.status == s))}")
+    its = res.iterations[res.converged]
+    if its.size:
+        counts = np.bincount(its)
+        lines.append("  iterations of the converged samples: " + ", ".join(f"{k}: {c}" for k, c in enumerate(counts)
+                                                                            if c) +
+                     f" (median {np.median(its):.0f}, max {its.max()})")
+    lines.append("  samples still iterating after each pass: " + " ".join(str(a) for a in res.active))
+    return "\n".join(lines)
