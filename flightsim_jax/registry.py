@@ -23,7 +23,7 @@ MODELS = {
                  "pitch_program": gd.PitchProgram, "velocity_required": gd.VelocityRequired,
                  "velocity_required_terminal": gd.TerminalVelocityRequired,
                  "ascent": peg.AscentGuidance},
-    "control": {"null": control.NullControl},
+    "control": {"null": control.NullControl, "pi_rate_discrete": control.DiscretePIRate},
     "propulsion": {"null": prop.NullPropulsion, "rocket": prop.RocketEngine,
                    "tabulated_rocket": prop.TabulatedRocketEngine},
     "aerodynamics": {"null": aero.NullAerodynamics, "constant_drag": aero.ConstantDrag,

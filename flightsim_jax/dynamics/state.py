@@ -7,6 +7,7 @@ otherwise.
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -26,6 +27,10 @@ class State(eqx.Module):
     m: jnp.ndarray  # mass [kg]
     extras: dict = eqx.field(default_factory=dict)  # integrals of named outputs: name -> value (the vector
     # field integrates flatten_outputs()[name] for each name here, see dynamics.vector_field.evaluate)
+    discrete: dict = eqx.field(default_factory=dict)  # sampled-data models' states (DESIGN 8): slot name ->
+    # {"k": index of the next sample [-], "t_ref": the t_ref that index counts from [s], "state": the model's
+    # discrete state}; constant between sample instants (the executive updates it there, see
+    # flightsim_jax.executive.sampled; the phase solve does not integrate it). Empty without sampled models.
 
 
 def check_state(y: State, field: str = "initial state") -> None:
@@ -41,6 +46,9 @@ def check_state(y: State, field: str = "initial state") -> None:
     check_positive(f"{field}.m (mass)", y.m)
     for name, value in y.extras.items():
         check_finite(f"{field}.extras[{name!r}]", value)
+    for slot, value in y.discrete.items():
+        for leaf in jax.tree.leaves(value):
+            check_finite(f"{field}.discrete[{slot!r}]", leaf)
 
 
 def _deg(x):

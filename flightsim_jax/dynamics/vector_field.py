@@ -6,6 +6,7 @@ aerodynamics, and the kinematics, returning the state derivative and every slot'
 """
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from .._checks import InputError
@@ -23,7 +24,15 @@ from ..environment.earth import (
 )
 from ..environment.gravity import NullGravity
 from ..environment.wind import NullWind
-from ..gnc._base import AbstractControl, AbstractGuidance, AbstractSensors, ControlOut, GuidanceCommand, Navigation
+from ..gnc._base import (
+    AbstractControl,
+    AbstractGuidance,
+    AbstractSensors,
+    ControlOut,
+    GuidanceCommand,
+    Navigation,
+    is_sampled,
+)
 from ..gnc.control import NullControl
 from ..gnc.guidance import NullGuidance
 from ..gnc.sensors import NullSensors
@@ -122,8 +131,24 @@ def _flight_path_angle(r, v):
     return jnp.arcsin(jnp.clip(jnp.dot(r, v) / (safe_norm(r) * jnp.maximum(safe_norm(v), 1e-12)), -1.0, 1.0))
 
 
-def evaluate(t, y: State, models: Models):
-    """State derivative ``dy/dt`` and all outputs at time ``t`` [s] and state ``y``."""
+class _Environment(eqx.Module):
+    """Steps 1-2 of the vector field at one instant, and the true state the flight software starts from."""
+
+    mass_props: MassProperties
+    r_ecef: jnp.ndarray
+    geo: object
+    w_earth: jnp.ndarray
+    v_rel_eci: jnp.ndarray
+    c_ned_ecef: jnp.ndarray
+    v_rel_ned: jnp.ndarray
+    gravity: jnp.ndarray
+    atm: AtmosphereOut
+    wind_ned: jnp.ndarray
+    q_eci_ned: jnp.ndarray
+    truth: Navigation
+
+
+def _environment(t, y: State, models: Models) -> _Environment:
     earth = models.earth
     # 1. structure
     mass_props = models.mass(y.m)
@@ -138,15 +163,60 @@ def evaluate(t, y: State, models: Models):
     atm = models.atmosphere(geo.altitude)
     wind_ned = models.wind(t, geo.altitude)
     q_eci_ned = quat_multiply(q_eci_ecef(earth, t), q_ecef_ned(geo.latitude, geo.longitude))
-    # 3. sensors
     truth = Navigation(
         t, y.r, y.v, v_rel_eci, y.q, y.w, y.m, geo.latitude, geo.longitude, geo.altitude, q_eci_ned, gravity,
         models.gravity.mu(),
     )
-    nav = models.sensors(truth)
-    # 4-5. guidance and control
-    cmd = models.guidance(nav)
-    ctl = models.control(cmd, nav)
+    return _Environment(mass_props, r_ecef, geo, w_earth, v_rel_eci, c_ned_ecef, v_rel_ned, gravity, atm, wind_ned,
+                        q_eci_ned, truth)
+
+
+FLIGHT_SOFTWARE = ("sensors", "guidance", "control")
+"""The slots whose models may be sampled-data models (DESIGN 8), in the order they run."""
+
+
+def _flight_software(t, y: State, models: Models, truth: Navigation, due=None, keys=None):
+    """Steps 3-5: sensors, guidance, control. A sampled model's output is its held discrete state's
+    (``y.discrete[slot]``). With ``due`` (slot -> bool) the sampled models due are first updated, in slot order,
+    each from its inputs at ``t`` (the upstream outputs after their own updates) and ``keys[slot]``; returns the
+    outputs and the new discrete states."""
+    discrete = dict(y.discrete)
+
+    def run(slot, *inputs):
+        model = getattr(models, slot)
+        if not is_sampled(model):
+            return model(*inputs)
+        d = discrete[slot]
+        if due is not None and slot in due:
+            new = model.update(d["state"], d["k"], t, *inputs, key=keys[slot])
+            new = jax.tree.map(lambda a, b: jnp.where(due[slot], a, b), new, d["state"])
+            d = discrete[slot] = {**d, "state": new}
+        return model.output(d["state"], *inputs)
+
+    nav = run("sensors", truth)
+    cmd = run("guidance", nav)
+    ctl = run("control", cmd, nav)
+    return nav, cmd, ctl, discrete
+
+
+def sample_update(t, y: State, models: Models, due: dict, keys: dict) -> dict:
+    """The discrete states after the sample instant ``t`` [s] of the sampled slots that are ``due`` there
+    (slot -> bool; ``keys``: slot -> PRNG key of this sample). The sample counters are the executive's."""
+    env = _environment(t, y, models)
+    return _flight_software(t, y, models, env.truth, due, keys)[3]
+
+
+def evaluate(t, y: State, models: Models):
+    """State derivative ``dy/dt`` and all outputs at time ``t`` [s] and state ``y``. The derivative of
+    ``y.discrete`` (sampled-data states, constant between samples) is empty: the phase solve of a mission with
+    sampled models integrates the state without it (:mod:`flightsim_jax.executive.sampled`)."""
+    env = _environment(t, y, models)
+    earth = models.earth
+    mass_props, r_ecef, geo, w_earth, v_rel_eci = env.mass_props, env.r_ecef, env.geo, env.w_earth, env.v_rel_eci
+    c_ned_ecef, v_rel_ned, gravity, atm, wind_ned = env.c_ned_ecef, env.v_rel_ned, env.gravity, env.atm, env.wind_ned
+    q_eci_ned = env.q_eci_ned
+    # 3-5. sensors, guidance and control
+    nav, cmd, ctl, _ = _flight_software(t, y, models, env.truth)
     q_att = models.rotational.attitude(y.q, ctl.q_eci_body)
     # 6. propulsion
     prop = models.propulsion(t, ctl.throttle, atm.pressure, mass_props.propellant)

@@ -35,6 +35,9 @@ class Layout(eqx.Module):
     max_steps: int = eqx.field(static=True)  # step budget of each phase
     min_altitude: float | None = eqx.field(static=True)  # [m]
     fixed_step: float | None = eqx.field(static=True)  # constant step [s], or None for adaptive control
+    sampled_slots: tuple = eqx.field(static=True, default=())  # slots holding a sampled-data model (DESIGN 8);
+    # empty: every phase is one solve (trajectory._phase_solve), else interval by interval (executive.sampled)
+    max_intervals: int = eqx.field(static=True, default=0)  # sample-interval budget of each phase
 
 
 class Program(eqx.Module):
@@ -56,3 +59,6 @@ class Program(eqx.Module):
     t0: jnp.ndarray  # [s]
     t_max: jnp.ndarray  # [s]
     grid: jnp.ndarray  # output grid [s]
+    key: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(2, jnp.uint32))  # the trajectory's PRNG key
+    # (raw uint32 key data, jax.random.PRNGKey layout): sampled models draw their noise from
+    # fold_in(fold_in(key, slot), sample index); a Monte Carlo study gives each sample its own

@@ -163,7 +163,12 @@ def _phase_event(program: Program):
 def _phase_solve(program: Program, adjoint, t, y, models, monitored, ref_values, ref_set, skip):
     """Integrate from ``t`` until the first monitored criterion (or impact) crosses zero, or ``t_max``; a
     skipped phase (trajectory done, or an event already at zero) has zero length. Saves the end state and,
-    when outputs are requested, the states on the output grid."""
+    when outputs are requested, the states on the output grid. A mission with sampled-data models (a static
+    property of its layout) integrates the phase interval by interval instead (:mod:`.sampled`)."""
+    if program.layout.sampled_slots:
+        from .sampled import sampled_phase_solve
+
+        return sampled_phase_solve(program, adjoint, t, y, models, monitored, ref_values, ref_set, skip)
     lay = program.layout
     t_end = jnp.where(skip, t, program.t_max)
     subs = [diffrax.SubSaveAt(t1=True)]

@@ -63,3 +63,48 @@ class AbstractControl(eqx.Module):
     @abc.abstractmethod
     def __call__(self, cmd: GuidanceCommand, nav: Navigation) -> ControlOut:
         """Actuator outputs from the commands."""
+
+
+class AbstractSampled(eqx.Module):
+    """A discrete-time (sampled-data) model of the sensors, guidance or control slot (DESIGN 8).
+
+    It runs at the sample instants ``t_k = t_ref + k period`` [s], ``k = 0, 1, ...``: exact times, not events.
+    Its discrete state (a pytree of float arrays, :meth:`init_discrete`) is carried in
+    ``State.discrete[slot]`` and changes only at the sample instants (:meth:`update`); between samples the
+    slot's output is :meth:`output` of the discrete state: held (zero-order hold). ``t_ref`` takes the time of
+    the event that sets the model's parameters (the executive restarts the sample count there).
+
+    A concrete sampled model subclasses this and its slot's interface (e.g. ``AbstractControl``); the slot's
+    ``__call__`` is this class's: the output held from the initial discrete state (outside the executive).
+    """
+
+    period: eqx.AbstractVar[jnp.ndarray]  # sample period T [s], > 0
+    t_ref: eqx.AbstractVar[jnp.ndarray]  # time of sample k = 0 [s]
+
+    @abc.abstractmethod
+    def init_discrete(self):
+        """The discrete state before the first sample (a pytree of float arrays; its shapes are fixed)."""
+
+    @abc.abstractmethod
+    def update(self, discrete, k, t, *inputs, key):
+        """The discrete state after sample ``k`` at ``t_k`` [s], from the state before it and the slot's inputs at
+        ``t_k`` (sensors: the truth; guidance: the navigation; control: the command and the navigation).
+        ``key``: a PRNG key of this sample alone (``fold_in`` of the trajectory's key, the slot and ``k``)."""
+
+    @abc.abstractmethod
+    def output(self, discrete, *inputs):
+        """The slot's output between samples from the held discrete state (and the slot's inputs, for outputs
+        that pass through)."""
+
+    def __call__(self, *inputs):
+        return self.output(self.init_discrete(), *inputs)
+
+
+def is_sampled(model) -> bool:
+    """True for a sampled-data model (:class:`AbstractSampled`)."""
+    return isinstance(model, AbstractSampled)
+
+
+def is_sampled_class(cls) -> bool:
+    """True for a sampled-data model class (input processing decides on classes, before building models)."""
+    return isinstance(cls, type) and issubclass(cls, AbstractSampled)

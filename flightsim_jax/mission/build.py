@@ -17,11 +17,13 @@ import numpy as np
 from .._checks import InputError, deck_error, did_you_mean
 from .._math.interp import Table1D
 from .._math.quaternion import quat_multiply
-from ..dynamics.state import initial_state
+from ..dynamics.state import State, initial_state
 from ..dynamics.vector_field import SLOTS, Models
+from ..gnc._base import is_sampled_class
 from ..environment.earth import q_ecef_ned, q_eci_ecef
 from ..executive.phase import available_quantities, check_quantity
 from ..executive.program import SOLVERS, Layout, Program
+from ..executive.sampled import initial_discrete
 from ..executive.switch import Switch
 from ..registry import DEFAULTS, FIXED_SLOTS, MODELS
 from . import _sequencing as seq
@@ -335,7 +337,8 @@ def build_mission(spec: MissionSpec) -> Program:
     models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0,
                            jax.tree.map(lambda c: c[0], from_event))
     y0 = _initial_state(spec, models0)
-    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates)
+    sampled = _sampled_slots(spec, events, selection, table)
+    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates, sampled)
     jettison, dmass, dv, dv_eci = _jumps(events, selection)
     grid = _output_grid(spec, t0)
     return Program(layout, structure, models0, table, mask, from_event, targets, scales, jettison, dmass, dv, dv_eci,
@@ -513,10 +516,42 @@ def initial_state_of(initial: dict, models0):
     if "mass_kg" not in kwargs:
         kwargs["mass_kg"] = models0.mass.liftoff_mass()
     kwargs["extras"] = {ANGULAR_RATE_EXTRA: 0.0}
-    return initial_state(models0.earth, t0=float(initial.get("t0", 0.0)), **kwargs)
+    y = initial_state(models0.earth, t0=float(initial.get("t0", 0.0)), **kwargs)
+    discrete = initial_discrete(models0)  # sampled-data models' states (DESIGN 8); none: the state as before
+    return State(y.r, y.v, y.q, y.w, y.m, y.extras, discrete) if discrete else y
 
 
-def _criteria_layout(spec, events, names, models0, y0, candidates):
+def _sampled_slots(spec, events, sel: _Selection, table):
+    """The slots holding a sampled-data model (DESIGN 8) and the sample-interval budget of a phase:
+    ``((slots), max_intervals)``. A sampled model is selected at the first event and stays (its parameters, the
+    period among them, may change at events): its discrete state lives in the state from the start."""
+    slots, min_period = [], np.inf
+    for slot in SLOTS:
+        names = sel.candidates[slot]
+        if not any(is_sampled_class(MODELS[slot][n]) for n in names):
+            continue
+        if len(names) > 1:
+            k = next(k for k, chosen in enumerate(sel.selects) if chosen.get(slot) in names[1:])
+            raise deck_error(f"events[{k}] ({events[k].name}).{slot}.model", f"the {slot} model cannot change at a "
+                             f"later event when a sampled-data model is among {names} (select the sampled model "
+                             "at the first event and keep it; its parameters may change)")
+        slots.append(slot)
+        min_period = min(min_period, float(np.min(np.asarray(getattr(table, slot).period))))
+    if not slots:
+        return (), 0
+    span = float(spec.solver.t_max) - float(spec.initial.get("t0", 0.0))
+    budget = int(np.ceil(span / min_period)) + 2
+    if budget > MAX_INTERVALS:
+        raise deck_error("solver.t_max", f"{span:g} s of flight at the shortest sample period {min_period:g} s is "
+                         f"{budget} sample intervals (at most {MAX_INTERVALS}); shorten t_max or lengthen the period")
+    return tuple(slots), budget
+
+
+MAX_INTERVALS = 10_000_000
+"""The most sample intervals a phase may hold (the static bound of the sampled-phase loop)."""
+
+
+def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 0)):
     """Every criterion's quantity checked against the quantities the models provide (the rest of each
     criterion was checked by :func:`_check_plain_fields`) and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
     available = _available_quantities(models0, y0)
@@ -539,6 +574,7 @@ def _criteria_layout(spec, events, names, models0, y0, candidates):
         solver=s.solver, rtol=float(s.rtol), atol=float(s.atol), max_steps=int(s.max_steps),
         min_altitude=None if s.min_altitude is None else float(s.min_altitude),
         fixed_step=None if s.fixed_step is None else float(s.fixed_step),
+        sampled_slots=sampled[0], max_intervals=sampled[1],
     )
     return layout, jnp.asarray(targets, dtype=float), jnp.asarray(scales, dtype=float)
 

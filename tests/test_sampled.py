@@ -1,0 +1,214 @@
+"""Sampled-data models in the executive (DESIGN 8, issue 10): a digital PI body-rate loop (32 Hz, zero-order
+hold) on a first-order plant against its exact discrete-time solution; outputs held between samples; the sample
+clock restarting at an event; vmap equal to a loop; reverse-mode gradients through 10^4 sample intervals against
+forward mode; bad input refused with the deck field named.
+
+The plant: a rigid body of unit inertia (the null mass model), no gravity, a non-rotating Earth, and a linear rate
+damping added here as the aerodynamic moment, ``M = -c w``, so each body axis is ``dw/dt = u - c w``: first order,
+with the exact zero-order-hold recursion ``w_{k+1} = a w_k + (1 - a) u_k / c``, ``a = exp(-c T)``.
+"""
+
+import dataclasses
+from pathlib import Path
+from typing import final
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from flightsim_jax import InputError
+from flightsim_jax.executive.trajectory import run_mission
+from flightsim_jax.mission.build import build_mission
+from flightsim_jax.mission.deck import load_deck
+from flightsim_jax.vehicle._base import AbstractAerodynamics, ForcesMoments
+
+DECK = Path(__file__).parent / "data" / "pi_rate_discrete.toml"
+C = 0.5  # rate damping [N m / (rad/s)] (unit inertia: a time constant of 2 s)
+
+
+@final
+class RateDamping(AbstractAerodynamics):
+    """Test plant: a moment opposing the body rate relative to the air, ``-c w`` [N m]."""
+
+    c: jnp.ndarray
+
+    def __call__(self, air):
+        return ForcesMoments(jnp.zeros(3), -self.c * air.w_air_body)
+
+
+def _with_plant(program, c=C):
+    n = len(program.layout.event_names)
+    rep = dataclasses.replace
+    return rep(program, models=rep(program.models, aerodynamics=RateDamping(jnp.asarray(c))),
+               table=rep(program.table, aerodynamics=RateDamping(jnp.full(n, c))),
+               mask=rep(program.mask, aerodynamics=RateDamping(jnp.zeros(n, bool))),
+               from_event=rep(program.from_event, aerodynamics=RateDamping(jnp.zeros(n, jnp.int32))))
+
+
+def _with_gains(program, kp, period):
+    """The first event's proportional gain [N m s/rad] and sample period [s] (traceable)."""
+    return eqx.tree_at(lambda p: (p.models.control.kp, p.models.control.period), program, (kp, period))
+
+
+def zoh_reference(segments, period, c, times):
+    """The exact sampled-data solution: per segment ``(t_start, t_stop, kp, ki, rate_cmd)``, samples at
+    ``t_start + j period`` below ``t_stop``, the law of ``DiscretePIRate`` there, and between samples the exact
+    solution of ``dw/dt = u - c w`` with ``u`` held. Returns ``w`` and ``u`` at ``times`` (right-continuous) and
+    the sample table ``(t_s, w_s, u_s)``."""
+    w, x, u, t_cur = np.zeros(3), np.zeros(3), np.zeros(3), 0.0
+    samples = []
+    for t_start, t_stop, kp, ki, r in segments:
+        j = 0
+        while t_start + j * period < t_stop:
+            t_s = t_start + j * period
+            w = u / c + (w - u / c) * np.exp(-c * (t_s - t_cur))
+            e = np.asarray(r) - w
+            u = kp * e + ki * x
+            x = x + period * e
+            samples.append((t_s, w.copy(), u.copy()))
+            t_cur, j = t_s, j + 1
+    ts = np.array([s[0] for s in samples])
+    idx = np.searchsorted(ts, times, side="right") - 1
+    w_s = np.array([s[1] for s in samples])[idx]
+    u_s = np.array([s[2] for s in samples])[idx]
+    dt = (np.asarray(times) - ts[idx])[:, None]
+    return u_s / c + (w_s - u_s / c) * np.exp(-c * dt), u_s, samples
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_deck(DECK)
+
+
+@pytest.fixture(scope="module")
+def flown(spec):
+    program = _with_plant(build_mission(spec))
+    return program, jax.device_get(run_mission(program))
+
+
+def _segments(res):
+    t_e = float(res.event_time[1])
+    return [(0.0, t_e, 2.0, 4.0, (0.1, -0.2, 0.3)), (t_e, 2.0, 1.0, 4.0, (0.0, 0.1, -0.1))]
+
+
+def test_pi_loop_matches_the_exact_zero_order_hold_solution(flown):
+    """At every grid point (1/128 s; the first 36 sample instants lie on it) the body rates equal the exact
+    sampled-data solution, through the event at 1.1 s where the gains change and the sample clock restarts
+    (``t_ref`` = the event time). Required 1e-10; measured 2.3e-14 rad/s at most (rtol 1e-12), 2.2e-15 at the
+    end."""
+    program, res = flown
+    assert int(res.status) == 0
+    t = np.asarray(program.grid)
+    flying = t <= float(res.t_final)
+    w_ref, _, samples = zoh_reference(_segments(res), 1 / 32, C, t[flying])
+    w = np.asarray(res.history["body_rates"])[flying]
+    assert len(samples) == 36 + 29  # 0 ... 35/32 s, then 1.1 + j/32 s below 2 s
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=7e-14)
+    # and at the end of the flight (2.0 s, between samples)
+    w_end, _, _ = zoh_reference(_segments(res), 1 / 32, C, np.array([float(res.t_final)]))
+    np.testing.assert_allclose(np.asarray(res.y_final.w), w_end[0], rtol=0, atol=7e-15)
+
+
+def test_outputs_are_held_between_samples(flown):
+    """The control moment on the grid is the value computed at the last sample instant at or before it: constant
+    over each sample interval (four grid points each), changing only at the sample instants, equal to the exact
+    solution's ``u_k`` (measured: to 8.9e-16 N m)."""
+    program, res = flown
+    t = np.asarray(program.grid)
+    flying = t <= float(res.t_final)
+    _, u_ref, _ = zoh_reference(_segments(res), 1 / 32, C, t[flying])
+    u = np.asarray(res.history["control.moment_body"])[flying]
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=3e-15)
+    first = t[flying] < float(res.event_time[1])  # the first segment: samples at k/32 s
+    changes = np.flatnonzero(np.any(np.diff(u[first], axis=0) != 0.0, axis=1)) + 1
+    assert np.all(np.isclose((t[flying][first][changes] * 32) % 1.0, 0.0))  # changes only at sample instants
+    assert len(changes) >= 30
+
+
+def test_vmap_equals_a_loop(flown):
+    """A batch of two gain/period pairs (1/32 s and 1/64 s: different numbers of intervals per member) run under
+    vmap equals the same programs run one by one."""
+    program, _ = flown
+    kp = jnp.array([2.0, 3.0])
+    period = jnp.array([1 / 32, 1 / 64])
+    batch = jax.device_get(jax.vmap(lambda a, b: run_mission(_with_gains(program, a, b)))(kp, period))
+    for i in range(2):
+        one = jax.device_get(run_mission(_with_gains(program, kp[i], period[i])))
+        np.testing.assert_allclose(batch.y_final.w[i], one.y_final.w, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(batch.history["control.moment_body"][i], one.history["control.moment_body"],
+                                   rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(batch.log.steps[i], one.log.steps)
+    assert not np.allclose(batch.y_final.w[0], batch.y_final.w[1])
+
+
+def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
+    """d|w(10 s)|^2 / d(kp, period, c) through 10^4 sample intervals (T = 1 ms, the gain change at 1.1 s):
+    reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) against forward mode (ForwardMode, jacfwd).
+    Measured: agree to 2e-13 relative."""
+    spec = _deck_with(spec, 0, period=1e-3)  # the deck's period sets the phase loop's interval budget
+    spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0),
+                               events=spec.events[:2] + (dataclasses.replace(
+                                   spec.events[2], criteria=(dataclasses.replace(spec.events[2].criteria[0],
+                                                                                 target=10.0),)),),
+                               solver=dataclasses.replace(spec.solver, t_max=10.5, rtol=1e-10, atol=1e-12))
+    base = build_mission(spec)
+
+    def final_rate(theta, adjoint):
+        kp, period, c = theta
+        program = _with_gains(_with_plant(base, c), kp, period)
+        res = run_mission(program, adjoint=adjoint)
+        return jnp.sum(res.y_final.w**2), res
+
+    theta = jnp.array([2.0, 1e-3, C])
+    (value, res), grad_rev = jax.jit(jax.value_and_grad(lambda th: final_rate(th, None), has_aux=True))(theta)
+    jac_fwd = jax.jit(jax.jacfwd(lambda th: final_rate(th, diffrax.ForwardMode())[0]))(theta)
+    assert int(res.status) == 0
+    assert int(np.sum(res.log.steps)) >= 10_000  # at least one step per interval: 10^4 intervals
+    np.testing.assert_allclose(np.asarray(grad_rev), np.asarray(jac_fwd), rtol=1e-9, atol=0)
+    assert np.all(np.abs(np.asarray(grad_rev)) > 1e-6)
+
+
+# --- bad input, refused before any compile --------------------------------------------------------------------
+
+
+def _deck_with(spec, k, **params):
+    ev = spec.events[k]
+    control = ev.inputs["control"]
+    inputs = {**ev.inputs, "control": dataclasses.replace(control, params={**control.params, **params})}
+    events = list(spec.events)
+    events[k] = dataclasses.replace(ev, inputs=inputs)
+    return dataclasses.replace(spec, events=tuple(events))
+
+
+@pytest.mark.parametrize("period", [0.0, -0.02])
+def test_non_positive_period_refused(spec, period):
+    with pytest.raises(InputError, match=r"events\[0\] \(start\)\.control\.period: must be > 0"):
+        build_mission(_deck_with(spec, 0, period=period))
+
+
+def test_later_period_checked_too(spec):
+    with pytest.raises(InputError, match=r"events\[1\] \(gains\)\.control\.period: must be > 0"):
+        build_mission(_deck_with(spec, 1, period=-1.0))
+
+
+def test_discrete_state_of_the_wrong_shape_refused(spec):
+    with pytest.raises(InputError, match=r"events\[0\] \(start\)\.control\.x0: expected shape \(3,\)"):
+        build_mission(_deck_with(spec, 0, x0=[0.0, 0.0]))
+
+
+def test_sampled_model_selected_after_the_first_event_refused(spec):
+    from flightsim_jax.mission.spec import SlotInput
+
+    events = list(spec.events)
+    events[0] = dataclasses.replace(events[0], inputs={"earth": events[0].inputs["earth"]})
+    events[1] = dataclasses.replace(events[1], inputs={"control": SlotInput("pi_rate_discrete", {"period": 0.02})})
+    with pytest.raises(InputError, match=r"events\[1\] \(gains\)\.control\.model: the control model cannot change"):
+        build_mission(dataclasses.replace(spec, events=tuple(events)))
+
+
+def test_too_many_sample_intervals_refused(spec):
+    with pytest.raises(InputError, match=r"solver\.t_max: .* sample intervals"):
+        build_mission(_deck_with(spec, 0, period=1e-7))
