@@ -113,6 +113,10 @@ class Outputs(eqx.Module):
     propulsion: PropulsionOut
     aerodynamics: ForcesMoments
     acceleration: jnp.ndarray  # non-gravitational specific force, ECI [m/s^2]
+    specific_force_body: jnp.ndarray  # the same in body axes of the acting attitude [m/s^2] (what accelerometers sense)
+    body_rate: jnp.ndarray  # body rate w.r.t. ECI, body axes [rad/s] (the state's; what gyros sense in 6DOF)
+    discrete: dict = eqx.field(default_factory=dict)  # held discrete states of the sampled models: slot -> state
+    # (names "discrete.<slot>.<key>", e.g. "discrete.sensors.dtheta"); empty without sampled models
 
 
 def air_data(v_air_body, w_air_body, atm: AtmosphereOut) -> AirData:
@@ -165,7 +169,7 @@ def _environment(t, y: State, models: Models) -> _Environment:
     q_eci_ned = quat_multiply(q_eci_ecef(earth, t), q_ecef_ned(geo.latitude, geo.longitude))
     truth = Navigation(
         t, y.r, y.v, v_rel_eci, y.q, y.w, y.m, geo.latitude, geo.longitude, geo.altitude, q_eci_ned, gravity,
-        models.gravity.mu(),
+        models.gravity.mu(), dict(y.extras),
     )
     return _Environment(mass_props, r_ecef, geo, w_earth, v_rel_eci, c_ned_ecef, v_rel_ned, gravity, atm, wind_ned,
                         q_eci_ned, truth)
@@ -258,6 +262,9 @@ def evaluate(t, y: State, models: Models):
         propulsion=prop,
         aerodynamics=aero,
         acceleration=specific_force,
+        specific_force_body=force_body / y.m,
+        body_rate=y.w,
+        discrete={slot: d["state"] for slot, d in y.discrete.items()},
     )
     flat = flatten_outputs(out)
     unknown = sorted(set(y.extras) - set(flat))
@@ -273,10 +280,10 @@ def flatten_outputs(out: Outputs) -> dict:
     flat = {}
 
     def walk(prefix, obj):
-        for name in obj.__dataclass_fields__:
-            val = getattr(obj, name)
+        items = obj.items() if isinstance(obj, dict) else ((n, getattr(obj, n)) for n in obj.__dataclass_fields__)
+        for name, val in items:
             key = f"{prefix}{name}"
-            if isinstance(val, eqx.Module):
+            if isinstance(val, (eqx.Module, dict)):
                 walk(key + ".", val)
             else:
                 flat[key] = val

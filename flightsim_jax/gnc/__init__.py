@@ -3,12 +3,13 @@
 from ._base import (
     AbstractControl as AbstractControl,
     AbstractGuidance as AbstractGuidance,
+    AbstractSampled as AbstractSampled,
     AbstractSensors as AbstractSensors,
     ControlOut as ControlOut,
     GuidanceCommand as GuidanceCommand,
     Navigation as Navigation,
 )
-from .control import NullControl as NullControl
+from .control import DiscretePIRate as DiscretePIRate, NullControl as NullControl
 from .guidance import (
     ConstantAttitude as ConstantAttitude,
     LinearTangent as LinearTangent,
@@ -21,5 +22,6 @@ from .guidance import (
     ZeroLift as ZeroLift,
     launch_frame as launch_frame,
 )
+from .imu import IMU as IMU
 from .peg import AscentGuidance as AscentGuidance
 from .sensors import NullSensors as NullSensors

@@ -22,6 +22,8 @@ class Navigation(eqx.Module):
     q_eci_ned: jnp.ndarray  # local NED orientation in ECI, (4,)
     gravity_eci: jnp.ndarray  # gravitational acceleration [m/s^2], ECI, (3,)
     mu: jnp.ndarray  # gravitational parameter [m^3/s^2]
+    integrals: dict = eqx.field(default_factory=dict)  # the state's integrated outputs (State.extras), name ->
+    # value: an IMU's true increments are differences of "body_rate" [rad] and "specific_force_body" [m/s]
 
 
 class GuidanceCommand(eqx.Module):

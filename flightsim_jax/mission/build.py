@@ -516,6 +516,8 @@ def initial_state_of(initial: dict, models0):
     if "mass_kg" not in kwargs:
         kwargs["mass_kg"] = models0.mass.liftoff_mass()
     kwargs["extras"] = {ANGULAR_RATE_EXTRA: 0.0}
+    for slot in SLOTS:  # the integrals a sampled model reads its true increments from (an IMU's), from zero
+        kwargs["extras"].update({n: np.zeros(3) for n in getattr(getattr(models0, slot), "integrated_outputs", ())})
     y = initial_state(models0.earth, t0=float(initial.get("t0", 0.0)), **kwargs)
     discrete = initial_discrete(models0)  # sampled-data models' states (DESIGN 8); none: the state as before
     return State(y.r, y.v, y.q, y.w, y.m, y.extras, discrete) if discrete else y
