@@ -203,6 +203,19 @@ def _control_call(c, x):
     return c(*x)
 
 
+NAV_IMU = Navigation(*[getattr(NAV, f) for f in ("t", "r_eci", "v_eci", "v_rel_eci", "q_eci_body", "w_body", "mass",
+                                                  "latitude", "longitude", "altitude", "q_eci_ned", "gravity_eci",
+                                                  "mu")],
+                     {"body_rate": a([1e-3, -2e-3, 5e-4]), "specific_force_body": a([0.3, -0.1, 0.2])})
+
+
+def _sampled_call(model, x):
+    """Sample 3 of a sampled-data model from its (perturbed) initial discrete state, and the output it holds."""
+    d0 = jax.tree.map(lambda v: v + 0.01, model.init_discrete())
+    d = model.update(d0, a(3.0), a(0.06), *x, key=jax.random.PRNGKey(3))
+    return d, model.output(d, *x)
+
+
 def _translational_call(tr, x):
     return tr(*x)
 
@@ -323,6 +336,20 @@ REGISTRY = [
                          target_flight_path_angle=a(0.01), stage=jnp.asarray(0)),
           _guidance_call, NAV),
     Entry("control-null", NullControl(), _control_call, (CMD, NAV)),
+    # sampled-data models (DESIGN 8): one sample's update from a non-trivial discrete state, and the held output
+    Entry("control-pi-rate-discrete",
+          fgnc.DiscretePIRate(period=a(0.02), kp=a(2.0), ki=a(4.0), rate_cmd=a([0.1, -0.2, 0.3]), x0=a([0.01, 0.0, -0.02])),
+          _sampled_call, (CMD, NAV)),
+    Entry("sensors-imu",
+          fgnc.IMU(period=a(0.01), gyro_bias=a([1e-4, -2e-4, 5e-5]), gyro_scale=a([1e-3, -5e-4, 2e-4]),
+                   gyro_misalignment=a([[0.0, 1e-3, -2e-3], [5e-4, 0.0, 1e-3], [-1e-3, 2e-3, 0.0]]),
+                   gyro_arw=a([1e-4, 2e-4, 3e-4]), gyro_bias_instability=a([1e-5, 2e-5, 3e-5]),
+                   gyro_bias_tau=a([50.0, 100.0, 200.0]), accel_bias=a([1e-2, -2e-2, 3e-2]),
+                   accel_scale=a([2e-4, 1e-4, -3e-4]), accel_vrw=a([1e-3, 2e-3, 1e-3]),
+                   accel_bias_instability=a([1e-4, 1e-4, 2e-4]), gyro_quantum=a([7e-3, 7e-3, 7e-3]),
+                   accel_quantum=a([0.07, 0.07, 0.07])),  # quanta coarse enough that the finite differences stay
+          # between rounding steps (a zero quantum, perturbed, would switch quantisation on)
+          _sampled_call, (NAV_IMU,)),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),
     Entry("translational-newton", NewtonECI(), _translational_call, TRANSLATIONAL_X),

@@ -3,7 +3,6 @@
 from ._base import (
     AbstractControl as AbstractControl,
     AbstractGuidance as AbstractGuidance,
-    AbstractSampled as AbstractSampled,
     AbstractSensors as AbstractSensors,
     ControlOut as ControlOut,
     GuidanceCommand as GuidanceCommand,
