@@ -16,6 +16,10 @@ quantum: none). Noise comes from the sample's own key (the executive's ``fold_in
 slot and ``k``). References: IEEE Std 952-1997 (gyro error model, Allan variance); Titterton & Weston,
 *Strapdown Inertial Navigation Technology*, 2nd ed., ch. 4 and 8; Savage, *Strapdown Analytics*, ch. 7.
 
+Sample 0 at the trajectory's start has no earlier sample: its true increment is zero (the IMU at rest before
+``t_ref``). After an event that sets the IMU's parameters (the sample count restarts at the event), the first
+increment spans the time since the last sample; its errors are scaled with ``T`` all the same.
+
 The sensors slot's output is the navigation state; this model measures and does not navigate: it passes the true
 state through (a strapdown navigation model reading the increments is the next step of issue 10). The
 increments are outputs: ``discrete.sensors.dtheta`` [rad] and ``discrete.sensors.dv`` [m/s], body axes, held

@@ -11,7 +11,9 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [tables.NAME]    breakpoints, values            (referenced by name from model parameters)
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame
       [[events.criteria]]        quantity, target, direction, scale, since
-      [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees)
+      [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees); a sampled-data
+                                 model (DESIGN 8) takes its ``period`` [s] here like any parameter, e.g.
+                                 ``[events.inputs.control] model = "pi_rate_discrete"``, ``period = 0.02``
     [[dispersions]]  path (paths), distribution, mode, ... (Monte Carlo studies: flightsim_jax.studies.dispersions)
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
 """
