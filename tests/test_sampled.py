@@ -147,7 +147,7 @@ def test_vmap_equals_a_loop(flown):
 def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
     """d|w(10 s)|^2 / d(kp, period, c) through 10^4 sample intervals (T = 1 ms, the gain change at 1.1 s):
     reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) against forward mode (ForwardMode, jacfwd).
-    Measured: agree to 2e-13 relative."""
+    Required 1e-9; measured: agree to 2.9e-13 relative (the period's derivative; 2e-15 and 2e-14 the others)."""
     spec = _deck_with(spec, 0, period=1e-3)  # the deck's period sets the phase loop's interval budget
     spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0),
                                events=spec.events[:2] + (dataclasses.replace(
@@ -166,8 +166,10 @@ def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
     (value, res), grad_rev = jax.jit(jax.value_and_grad(lambda th: final_rate(th, None), has_aux=True))(theta)
     jac_fwd = jax.jit(jax.jacfwd(lambda th: final_rate(th, diffrax.ForwardMode())[0]))(theta)
     assert int(res.status) == 0
-    assert int(np.sum(res.log.steps)) >= 10_000  # at least one step per interval: 10^4 intervals
-    np.testing.assert_allclose(np.asarray(grad_rev), np.asarray(jac_fwd), rtol=1e-9, atol=0)
+    # 10^4 sample intervals: 1100 samples before the gain change at 1.1 s, 8900 after it (the clock restarted)
+    assert int(res.log.minus.discrete["control"]["k"][1]) == 1100
+    assert int(res.y_final.discrete["control"]["k"]) == 8900
+    np.testing.assert_allclose(np.asarray(grad_rev), np.asarray(jac_fwd), rtol=1e-12, atol=0)
     assert np.all(np.abs(np.asarray(grad_rev)) > 1e-6)
 
 
