@@ -8,7 +8,7 @@ from ._base import (
     GuidanceCommand as GuidanceCommand,
     Navigation as Navigation,
 )
-from .control import NullControl as NullControl
+from .control import DiscretePIRate as DiscretePIRate, NullControl as NullControl
 from .guidance import (
     ConstantAttitude as ConstantAttitude,
     LinearTangent as LinearTangent,
@@ -21,5 +21,6 @@ from .guidance import (
     ZeroLift as ZeroLift,
     launch_frame as launch_frame,
 )
+from .imu import IMU as IMU
 from .peg import AscentGuidance as AscentGuidance
 from .sensors import NullSensors as NullSensors
