@@ -4,10 +4,13 @@ The final semi-major axis and eccentricity are differentiated w.r.t. three input
 reach every later event through the guided E5 cut-off: the stage-1 vacuum thrust (E1), the stage-3 vacuum
 Isp (E4) and the pitch-over angle of E1's constant-attitude guidance. Forward mode (``jacfwd`` with
 ``diffrax.ForwardMode``), reverse mode (``jacrev``, the default checkpointed adjoint) and central
-differences with Richardson extrapolation are compared.
+differences with Richardson extrapolation are compared, all on one discrete flight: the deck's adaptive
+step sequence, recorded once at the deck's values (``record_steps``) and flown again by each
+(``run_mission(..., steps=record)``; see :class:`~flightsim_jax.executive.trajectory.StepRecord`).
 
-Cost: one compiled program per mode (module-scoped), the three parameters at once, no output grid. The
-finite differences reuse the forward-mode program (its primal output), so they need no compile of their own.
+Cost: one compiled program per mode (module-scoped) and the recording run, the three parameters at once, no
+output grid. The finite differences reuse the forward-mode program (its primal output), so they need no
+compile of their own.
 """
 
 import dataclasses
@@ -22,7 +25,7 @@ import pytest
 
 from flightsim_jax._math.orbits import orbital_elements
 from flightsim_jax.executive.switch import Switch
-from flightsim_jax.executive.trajectory import run_mission
+from flightsim_jax.executive.trajectory import record_steps, run_mission
 from flightsim_jax.gnc.guidance import ConstantAttitude
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
@@ -73,13 +76,14 @@ def _gradient_program():
 @pytest.fixture(scope="module")
 def problem():
     """The forward-mode Jacobian at the deck's values, and the compiled forward-mode program (its primal
-    output serves the finite differences)."""
+    output serves the finite differences), all on the step sequence recorded at the deck's values."""
     program = _gradient_program()
     with_x, x0 = _parameter_access(program)
     mu = program.models.gravity.mu()
+    _, record = jax.jit(record_steps)(program)
 
     def final_orbit(x, adjoint):
-        r = run_mission(with_x(program, x), adjoint=adjoint)
+        r = run_mission(with_x(program, x), adjoint=adjoint, steps=record)
         el = orbital_elements(r.y_final.r, r.y_final.v, mu)
         out = jnp.stack([el["semi_major_axis"], el["eccentricity"]])
         return out, (out, r.status, r.fired, r.log.steps)
@@ -107,21 +111,21 @@ def test_every_event_fires_and_every_entry_is_nonzero(problem):
     assert np.all(np.isfinite(problem["jac_fwd"])) and np.all(problem["jac_fwd"] != 0.0)
 
 
-FWD_REV_RTOL = 3e-6
-"""Forward vs reverse mode, relative per entry. Measured: 1.27e-6 at most with the guided deck (9.1e-7 with the
-earlier deck; rtol 1e-9). Not 1e-9: the two
-modes are two compiled programs whose primal solves differ in the last bits (XLA fuses the ``lax`` while loop
-of ``ForwardMode`` and the checkpointed loop of the default adjoint differently), which flips some adaptive
-accept/reject decisions: the phases take different step sequences (``log.steps`` differ; final states
-differ by 5e-14 in a, 1.5e-12 in e). Each mode is the exact derivative of its own discrete solution, and the
-derivatives of two discrete solutions differ by the discretisation error of the tangent, which no step
-controller bounds (the controller only looks at the primal error; diffrax also stop_gradients its step-size
-factor). With constant steps (``solver.fixed_step``, measured on the deck cut at E7, 1 s steps,
-outputs at E7) the step sequences coincide and the gap falls to 2e-9 in the thrust and pitch columns, but
-not in the Isp column (1.9e-7); there Richardson differences (steps 1e-5 and 1e-6 relative, agreeing to
-4e-6) also differ from both AD modes by 1.7e-4 in d|r|/d(Isp), while the thrust column matches them to
-5e-7. A parameter that enters at an event (E4's table row) rather than at E1 looks mis-differentiated
-somewhere: open (see the issue note)."""
+FWD_REV_RTOL = {"a": 1.5e-6, "e": 3e-9}
+"""Forward vs reverse mode on the recorded step sequence, relative per entry, per row: 3x the worst measured.
+Measured (columns thrust, Isp, pitch): eccentricity 6.1e-10, 9.1e-10, 8.2e-10, inside the issue's 1e-9;
+semi-major axis 1.6e-7, 4.8e-7, 6.3e-8.
+
+The semi-major-axis row is a cancellation residue: E9 cuts the burn off on the semi-major axis, so what is left
+(7.8e-9 m/N, -1.2e-4 m/s, 0.26 m/rad) is ~1e-8 of the unconstrained derivative, and its relative gap is rounding
+of the terms that cancelled. (How finely float64 resolves these derivatives at all: moving one input by one unit
+in the last place moves the forward-mode Jacobian by 1.2e-7, 1.9e-7, 1.5e-7 in the semi-major-axis row and
+1.6e-8, 8e-12, 3.6e-9 in the eccentricity row.)
+
+Before the replay (each mode on its own adaptive steps) the gap was 1.27e-6: the two compiled programs' primal
+solves differ in the last bits, which flips some accept/reject decisions of the step-size controller, and each
+mode differentiated its own step sequence: that comparison (the bound's failing case) exceeds these bounds by
+three orders of magnitude."""
 
 
 def test_forward_equals_reverse(problem, reverse):
@@ -134,26 +138,27 @@ def test_forward_equals_reverse(problem, reverse):
     # the two programs' primal solutions (measured with the guided deck: 3.0e-13 relative in a, 3.4e-14 in e)
     assert gap_a < 9e-13
     assert gap_e < 1e-13
-    assert np.all(gap < FWD_REV_RTOL), gap
+    assert np.all(gap[0] < FWD_REV_RTOL["a"]) and np.all(gap[1] < FWD_REV_RTOL["e"]), gap
 
 
-FD_RELATIVE_STEP = (3e-4, 3e-4, 3e-5)
-"""Finite-difference steps relative to each parameter (stage-1 thrust, stage-3 Isp, pitch): the largest
-that stay in the linear range (stage-1 thrust and the pitch-over move the stage-3 ignition a lot)."""
-FD_RTOL_ECCENTRICITY = (5e-4, 3e-4, 6e-4)
-"""Richardson-extrapolated central differences vs forward mode, d(eccentricity)/d(each parameter),
-relative. Measured with the guided deck (PEG on stage 2, the terminal-safe stage-3 law): 1.66e-4, 9.8e-5,
-1.99e-4 (with the earlier deck: 2.5e-4, 2.2e-3, 5.3e-5). Not 1e-6: the adaptive solution is a function of the step
-sizes, which move smoothly with the parameters (the controller's factor is a smooth function of the error
-estimate); the finite differences see that, the AD derivatives do not (diffrax stop_gradients the factor).
-The effect is of the size of the solution's error, N rtol ~ 5e-7 relative in the velocity, i.e. ~5e-7 in
-the eccentricity per unit change of the log step size, against de/d(ln p) ~ 1.6e-3, 1e-4, 8e-3: relative
-floors of order 1e-4, 1e-3, 1e-5, as measured. With constant steps (deck cut at E7, 1 s) the thrust column
-matches to 5e-7, which supports this; the Isp column then still differs by 2.8e-4 (de/d(Isp) at E7), the
-open discrepancy noted at ``FWD_REV_RTOL``, which may make up part of the 2.2e-3 here.
-The semi-major axis is not compared: E9 fires on it, so its derivatives (AD: ~7e-9 m/N,
--1.2e-4 m/s, 0.23 m/rad) lie below the finite differences' noise floor (FD spread over steps 1e-3 to 1e-5:
-100 % and more)."""
+FD_RELATIVE_STEP = (1e-4, 3e-4, 3e-5)
+"""Finite-difference steps relative to each parameter (stage-1 thrust, stage-3 Isp, pitch), from a scan of
+relative steps 3e-3 ... 1e-5 (below): where neighbouring steps agree best."""
+FD_RTOL_ECCENTRICITY = (3.5e-6, 1.8e-6, 3.9e-6)
+"""Richardson-extrapolated central differences of the replayed flight vs forward mode, d(eccentricity)/d(each
+parameter), relative: 3x the worst of two measurements, 1.17e-6, 5.8e-7, 1.27e-6 (the differences of the
+forward-mode program's primal, as here: 1.17e-6, 2.5e-7, 4.8e-7; of a separately compiled primal: 3.9e-7,
+5.8e-7, 1.27e-6: at these steps the differences are at the flight's noise, which moves with the compile).
+
+The differences fly the recorded step sequence too, so the flight is a smooth function of the parameters and
+the differences converge. Measured over relative steps 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5: thrust 5.4e-5,
+4.0e-4, 8.4e-5, 3.9e-7, 1.1e-6, 5.0e-6; Isp 7.3e-5, 2.5e-6, 5.8e-7, 1.0e-6, 5.7e-6, 5.4e-6; pitch 3.7e-5,
+1.3e-4, 8.1e-5, 3.2e-6, 1.3e-6, 1.5e-6. Larger steps leave the linear range (they move the guided cut-offs
+by seconds); smaller ones meet the flight's own noise, ~5e-11 relative in the eccentricity (the event times'
+bisection tolerance, 1e-12 s, and rounding). The issue's 1e-6 is reached to within a factor of 1.3. Before the replay, on each perturbed flight's own adaptive steps, the floors were 1.7e-4, 9.8e-5,
+2.0e-4: the step sizes move with the parameters, which the differences see and the derivatives do not.
+The semi-major axis is not compared: E9 fires on it, so its derivatives lie below the finite differences'
+noise floor."""
 
 
 def test_eccentricity_jacobian_matches_richardson_differences(problem):
