@@ -11,9 +11,13 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [tables.NAME]    breakpoints, values            (referenced by name from model parameters)
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame
       [[events.criteria]]        quantity, target, direction, scale, since
-      [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees)
+      [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees); a sampled-data
+                                 model (DESIGN 8) takes its ``period`` [s] here like any parameter, e.g.
+                                 ``[events.inputs.control] model = "pi_rate_discrete"``, ``period = 0.02``
     [[dispersions]]  path (paths), distribution, mode, ... (Monte Carlo studies: flightsim_jax.studies.dispersions)
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
+    [optimization]   vary / objective / constraint (:func:`flightsim_jax.studies.optimization.problem_from_deck`);
+                     ``run`` ignores it
 """
 
 import tomllib
@@ -22,7 +26,7 @@ from pathlib import Path
 from .._checks import InputError, deck_error, did_you_mean
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
-_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting"}
+_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting", "optimization"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -92,6 +96,7 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
         dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
         targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
+        optimization=dict(_table("optimization", data["optimization"])) if "optimization" in data else None,
     )
 
 
