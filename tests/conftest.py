@@ -34,24 +34,29 @@ if _CACHE:
 
 SLOWEST_FIRST = (
     "test_targeting.py",
-    "test_montecarlo.py",
     "test_mission_gradients.py",
+    "test_montecarlo.py",
     "test_mission.py",
-    "test_executive.py",
-    "test_gradients.py",
-    "test_lincov.py",
-    "test_optimization.py",
     "test_notebook.py",
+    "test_gradients.py",
+    "test_executive.py",
+    "test_sampled.py",
+    "test_lincov.py",
     "test_guided_ascent.py",
     "test_cli.py",
     "test_deck_fuzz.py",
-    "test_dispersions.py",
     "test_paths.py",
+    "test_dispersions.py",
     "test_ascent_guidance.py",
-    "test_decks.py",
+    "test_guidance.py",
+    "test_optimization.py",
+    "test_analytic.py",
     "test_executive_loose_ends.py",
+    "test_nesc.py",
+    "test_imu.py",
 )
-"""Test files by decreasing wall time (``pytest --durations``, one process), the rest after them in name order."""
+"""Test files by decreasing time (``pytest --durations``, summed per file, 2 workers, cold cache: targeting 509 s,
+mission gradients 464 s, Monte Carlo 378 s, ... IMU 21 s), the rest after them in name order."""
 
 
 def pytest_collection_modifyitems(session, config, items):
