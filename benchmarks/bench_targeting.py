@@ -50,7 +50,7 @@ FD_MAX_ITERATIONS = 25
 
 @eqx.filter_jit
 def _residual_only(x, program, c):
-    return tg._residual(x, program, c, None)
+    return tg._residual(x, program, c, None, None)  # the adaptive flight, as the peers' correctors see it
 
 
 def residual(prep, x):

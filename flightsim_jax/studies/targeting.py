@@ -8,7 +8,11 @@ quantity at an event's t⁻ or t⁺, or at the end of flight). The residual
 is a pure JAX function of the scaled varies over a built Program (``Resolution.apply`` then ``run_mission``);
 the target is reached when every ``|r_i| <= 1``. Its Jacobian comes from ``jax.jacfwd`` (with
 ``diffrax.ForwardMode``) when there are no more varies than achieves, else ``jax.jacrev`` (the default
-checkpointed adjoint): one pass per column or per row, whichever is fewer (DESIGN 5).
+checkpointed adjoint): one pass per column or per row, whichever is fewer (DESIGN 5). At each point the mission
+is flown once with the deck's step control to record its steps, and the residual and its Jacobian come from the
+flight on those steps (``record_steps``, ``run_mission(steps=)``): both modes then differentiate the same discrete
+flight, and r is a smooth function of x near the point (an adaptive flight's step sequence moves with the last bits
+of the arithmetic, and so would the derivatives).
 
 **The iteration is a Python loop over one compiled ``value_and_jacobian``** (chosen over
 ``optx.least_squares``/``optx.root_find``): optimistix runs its iteration inside one ``while_loop`` and exposes
@@ -50,7 +54,7 @@ import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
 from .._math.quaternion import safe_norm
-from ..executive.trajectory import SUMMARY, run_mission
+from ..executive.trajectory import SUMMARY, record_steps, run_mission
 
 from .paths import Resolution, deck_value, resolve, with_deck_value
 
@@ -377,27 +381,41 @@ def achieved_values(result, event, side, quantity):
     return jnp.stack(values), jnp.all(jnp.stack(ok))
 
 
-def _residual(x, program, c: _Compiled, adjoint):
+def _program_at(x, program, c: _Compiled):
     values = c.start + c.scale * x
-    p = c.resolution.apply(program, [values[i] for i in range(values.shape[0])])
-    result = run_mission(p, adjoint=adjoint)
+    return c.resolution.apply(program, [values[i] for i in range(values.shape[0])])
+
+
+def _residual(x, program, c: _Compiled, adjoint, steps):
+    """Residuals at scaled varies ``x``, the mission flown on the recorded step sequence ``steps``."""
+    result = run_mission(_program_at(x, program, c), adjoint=adjoint, steps=steps)
     achieved, fired = achieved_values(result, c.event, c.side, c.quantity)
     r = (achieved - c.desired) / c.tolerance
     return r, (achieved, result.status, fired)
 
 
+def _jacobian(x, program, c: _Compiled, mode):
+    """``(r, J, aux)`` at ``x``: the mission flown once with the deck's step control to record its steps, then
+    differentiated on them (``run_mission(steps=)``), so that ``jacfwd`` and ``jacrev`` differentiate the same
+    discrete flight and r is a smooth function of x near the point."""
+    _, record = record_steps(_program_at(x, program, c))
+    if mode == "forward":
+        f = lambda z: _residual(z, program, c, diffrax.ForwardMode(), record)  # noqa: E731
+        jac, (r, aux) = jax.jacfwd(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*f(z)), has_aux=True)(x)
+    else:
+        f = lambda z: _residual(z, program, c, None, record)  # noqa: E731
+        jac, (r, aux) = jax.jacrev(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*f(z)), has_aux=True)(x)
+    return r, jac, aux
+
+
 @eqx.filter_jit
 def _value_and_jacobian_forward(x, program, c):
-    jac, (r, aux) = jax.jacfwd(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*_residual(z, program, c, diffrax.ForwardMode())),
-                               has_aux=True)(x)
-    return r, jac, aux
+    return _jacobian(x, program, c, "forward")
 
 
 @eqx.filter_jit
 def _value_and_jacobian_reverse(x, program, c):
-    jac, (r, aux) = jax.jacrev(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*_residual(z, program, c, None)),
-                               has_aux=True)(x)
-    return r, jac, aux
+    return _jacobian(x, program, c, "reverse")
 
 
 def value_and_jacobian(prep: Prepared, x):
@@ -668,29 +686,14 @@ BATCH_STATUS = {**STATUS, 1: "iteration budget spent", 2: "stalled (8 halvings o
 """Per-sample outcomes of :func:`solve_batched` (0 converged)."""
 
 
-def _batched_residual(x, values, program, c: _Compiled, dres, adjoint):
-    return _residual(x, dres.apply(program, list(values)), c, adjoint)
-
-
 @eqx.filter_jit
 def _batched_value_and_jacobian_forward(x, values, program, c, dres):
-    def one(z, vals):
-        f = lambda z_: (lambda r_, a_: (r_, (r_, a_)))(*_batched_residual(z_, vals, program, c, dres,
-                                                                          diffrax.ForwardMode()))
-        jac, (r, aux) = jax.jacfwd(f, has_aux=True)(z)
-        return r, jac, aux
-
-    return jax.vmap(one)(x, values)
+    return jax.vmap(lambda z, vals: _jacobian(z, dres.apply(program, list(vals)), c, "forward"))(x, values)
 
 
 @eqx.filter_jit
 def _batched_value_and_jacobian_reverse(x, values, program, c, dres):
-    def one(z, vals):
-        f = lambda z_: (lambda r_, a_: (r_, (r_, a_)))(*_batched_residual(z_, vals, program, c, dres, None))
-        jac, (r, aux) = jax.jacrev(f, has_aux=True)(z)
-        return r, jac, aux
-
-    return jax.vmap(one)(x, values)
+    return jax.vmap(lambda z, vals: _jacobian(z, dres.apply(program, list(vals)), c, "reverse"))(x, values)
 
 
 @jax.jit
