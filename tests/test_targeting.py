@@ -179,12 +179,13 @@ def test_a_vary_with_a_zero_jacobian_column_is_named(hohmann_reverse):
         tg.solve(prep)
 
 
-FWD_REV_RTOL = 8e-9
+FWD_REV_RTOL = 1.2e-14
 """jacfwd vs jacrev of the Hohmann residuals at the deck's start, relative per nonzero entry (d apoapsis at t⁻ of
-the second burn / d second burn is zero in both). Measured: 1.2e-9 and 2.7e-9 (first burn), 3.3e-11 (second
-burn), with dopri8 at rtol 1e-12. Not the issue's 1e-9: the two modes are two compiled programs whose primal
-solves differ in the last bits, which flips adaptive accept/reject decisions (as in test_mission_gradients.py);
-each mode is the exact derivative of its own discrete solution."""
+the second burn / d second burn is zero in both): 3x the worst measured, 4.1e-15 (entries 4.1e-15, 3.1e-15,
+1.5e-15; dopri8 at rtol 1e-12). Both modes differentiate the flight on the point's recorded step sequence. Seen to
+fail: before the targeter used the recorded steps, each mode differentiated its own adaptive step sequence (the two
+compiled programs' primal solves differ in the last bits, which flips accept/reject decisions) and the gap was
+1.2e-9 and 2.7e-9 (first burn), 3.3e-11 (second burn)."""
 
 
 def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
@@ -255,13 +256,16 @@ def test_bundled_mission_reaches_both_circles(bundled):
     assert np.all(np.abs(errors) <= ACHIEVED_BOUND), errors
 
 
-APSIS_BOUND = 1.5e-4
+APSIS_BOUND = 1.5e-5
 """[m] osculating apsis altitudes at t⁺ of E5 and E9 flown by ``flightsim run`` of the targeted deck, against 185 km
-and 20 000 km: 3x the measured worst (4.5e-5 m at E5; 2.7e-5 m at E9). The issue asks 1 m."""
+and 20 000 km: 3x the measured worst (3.6e-6 m at E5; 4.8e-6 m at E9; before the Jacobian came from the recorded
+steps: 4.5e-5 m and 2.7e-5 m). The issue asks 1 m."""
 REPRODUCED_BOUND = np.array([6e-5, 1.6e-7, 1.6e-7, 6e-5, 1.6e-7, 1.6e-7])
-"""flown (``flightsim run`` of the written deck) - targeted, per achieve: 3x the measured worst (radius 2.0e-5 m at
-E9, speeds 5.5e-8 m/s at E5); two compiled programs (the run saves an output grid; the targeter's carries
-tangents), whose primal solves differ in the last bits."""
+"""flown (``flightsim run`` of the written deck) - targeted, per achieve. Measured: 0 in every entry (the targeter's
+residual now comes from its recording run, a forward flight like ``flightsim run``'s, and the two gave the same
+bits); before that, with the residual from the program that carried tangents, radius 2.0e-5 m at E9 and speeds
+5.5e-8 m/s at E5, and this bound is 3x those: two compiled programs may differ in the last bits, which the
+adaptive steps amplify, so a bound at zero would fail on another compiler."""
 
 
 def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundled_cli):

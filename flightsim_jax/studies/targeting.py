@@ -9,10 +9,10 @@ is a pure JAX function of the scaled varies over a built Program (``Resolution.a
 the target is reached when every ``|r_i| <= 1``. Its Jacobian comes from ``jax.jacfwd`` (with
 ``diffrax.ForwardMode``) when there are no more varies than achieves, else ``jax.jacrev`` (the default
 checkpointed adjoint): one pass per column or per row, whichever is fewer (DESIGN 5). At each point the mission
-is flown once with the deck's step control to record its steps, and the residual and its Jacobian come from the
-flight on those steps (``record_steps``, ``run_mission(steps=)``): both modes then differentiate the same discrete
-flight, and r is a smooth function of x near the point (an adaptive flight's step sequence moves with the last bits
-of the arithmetic, and so would the derivatives).
+is flown once with the deck's step control, which gives the residual and records the steps, and the Jacobian is that
+of the flight on those steps (``record_steps``, ``run_mission(steps=)``): both modes then differentiate the same
+discrete flight (an adaptive flight's step sequence moves with the last bits of the arithmetic, and so would the
+derivatives), while the residual stays that of the flight ``flightsim run`` flies.
 
 **The iteration is a Python loop over one compiled ``value_and_jacobian``** (chosen over
 ``optx.least_squares``/``optx.root_find``): optimistix runs its iteration inside one ``while_loop`` and exposes
@@ -386,25 +386,28 @@ def _program_at(x, program, c: _Compiled):
     return c.resolution.apply(program, [values[i] for i in range(values.shape[0])])
 
 
-def _residual(x, program, c: _Compiled, adjoint, steps):
-    """Residuals at scaled varies ``x``, the mission flown on the recorded step sequence ``steps``."""
-    result = run_mission(_program_at(x, program, c), adjoint=adjoint, steps=steps)
+def _residuals_of(result, c: _Compiled):
     achieved, fired = achieved_values(result, c.event, c.side, c.quantity)
-    r = (achieved - c.desired) / c.tolerance
-    return r, (achieved, result.status, fired)
+    return (achieved - c.desired) / c.tolerance, (achieved, result.status, fired)
+
+
+def _residual(x, program, c: _Compiled, adjoint, steps):
+    """Residuals at scaled varies ``x``: the mission flown with the deck's step control (``steps=None``) or on a
+    recorded step sequence."""
+    return _residuals_of(run_mission(_program_at(x, program, c), adjoint=adjoint, steps=steps), c)
 
 
 def _jacobian(x, program, c: _Compiled, mode):
-    """``(r, J, aux)`` at ``x``: the mission flown once with the deck's step control to record its steps, then
-    differentiated on them (``run_mission(steps=)``), so that ``jacfwd`` and ``jacrev`` differentiate the same
-    discrete flight and r is a smooth function of x near the point."""
-    _, record = record_steps(_program_at(x, program, c))
+    """``(r, J, aux)`` at ``x``. The mission is flown once with the deck's step control, which gives r (what
+    ``flightsim run`` of the targeted deck flies) and records the steps; J is the derivative of the flight on those
+    steps (``run_mission(steps=)``), so that ``jacfwd`` and ``jacrev`` differentiate the same discrete flight (an
+    adaptive flight's step sequence moves with the last bits of the arithmetic, and so would its derivatives)."""
+    flown, record = record_steps(_program_at(x, program, c))
+    r, aux = _residuals_of(flown, c)
     if mode == "forward":
-        f = lambda z: _residual(z, program, c, diffrax.ForwardMode(), record)  # noqa: E731
-        jac, (r, aux) = jax.jacfwd(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*f(z)), has_aux=True)(x)
+        jac = jax.jacfwd(lambda z: _residual(z, program, c, diffrax.ForwardMode(), record)[0])(x)
     else:
-        f = lambda z: _residual(z, program, c, None, record)  # noqa: E731
-        jac, (r, aux) = jax.jacrev(lambda z: (lambda r_, a_: (r_, (r_, a_)))(*f(z)), has_aux=True)(x)
+        jac = jax.jacrev(lambda z: _residual(z, program, c, None, record)[0])(x)
     return r, jac, aux
 
 
