@@ -49,12 +49,15 @@ def hohmann(hohmann_spec):
     return prep, op.solve(prep)
 
 
-TOTAL_RTOL = 3e-12
-BURN_RTOL = 1.5e-11
-"""Minimum total Δv and the burn split against Hohmann's (vis-viva), relative: 3x the measured (total 9.0e-13; burns
--1.6e-12 and 5.0e-12) after 18 SLSQP iterations, 25 evaluations; the issue asks 1e-6. The stop is SLSQP's point
-where the objective changes by < ftol (1e-9 x 100 m/s) between two feasible iterates, so the last digits move with
-last-bit changes of the executive (re-measure, don't widen, if they do)."""
+TOTAL_RTOL = 7e-12
+BURN_RTOL = 2.4e-11
+"""Minimum total Δv and the burn split against Hohmann's (vis-viva), relative: 3x the worst of two measurements
+(total 9.0e-13 and 2.26e-12; burns -1.6e-12 / 5.0e-12 and -1.1e-12 / 7.8e-12, the second after the targeter's
+Jacobian moved to the recorded steps) after 18 SLSQP iterations, 25 evaluations; the issue asks 1e-6. The stop is
+SLSQP's point where the objective changes by < ftol (1e-9 x 100 m/s) between two feasible iterates, so the last digits
+move with last-bit changes of the executive and of the Jacobian: re-measured, not widened, when they do (with the
+residual itself taken from the recorded-step flight the total was 4.6e-12, and the flown deck 1e-2 m off its circles,
+which is why the residual stays the adaptive flight's)."""
 
 
 def test_minimum_delta_v_transfer_is_hohmann(hohmann):
