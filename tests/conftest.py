@@ -27,6 +27,7 @@ if _CACHE:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 if _CACHE:
@@ -62,3 +63,17 @@ mission gradients 464 s, Monte Carlo 378 s, ... IMU 21 s), the rest after them i
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: keeps the order inside a file
+
+
+@pytest.fixture
+def nothing_compiles(monkeypatch):
+    """Fails the test if the trajectory executive is reached: for bad-input tests of the studies, whose errors must
+    come before any compile (the executive's ``_run`` and targeting's own reference to ``run_mission``)."""
+    from flightsim_jax.executive import trajectory
+    from flightsim_jax.studies import targeting
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the executive was reached: input errors must come before any compile")
+
+    monkeypatch.setattr(trajectory, "_run", refuse)
+    monkeypatch.setattr(targeting, "run_mission", refuse)

@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 
 from flightsim_jax import InputError, cli
-from flightsim_jax.executive import trajectory
 from flightsim_jax.mission.deck import load_deck, parse_deck
 from flightsim_jax.studies import targeting as tg
 
@@ -96,15 +95,6 @@ def test_an_unreachable_target_ends_with_a_status_and_the_best_point(hohmann):
 
 
 # --- bad input: refused, naming the field, before any compile ---------------------------------------
-
-
-@pytest.fixture
-def nothing_compiles(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError("the executive was reached: input errors must come before any compile")
-
-    monkeypatch.setattr(trajectory, "_run", refuse)
-    monkeypatch.setattr(tg, "run_mission", refuse)
 
 
 def _problem(spec, **changes):
