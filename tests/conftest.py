@@ -15,6 +15,12 @@ environment, so that subprocesses (the notebook's kernel) use them too.
 
 **Order.** ``--dist loadfile`` hands whole files to the workers in collection order; the files that take longest
 (measured, see the list) go first so that the two workers end together.
+
+**Groups.** Files that compile the same programs run in one worker process (:data:`SAME_PROCESS`, through xdist's
+scheduler hook): the persistent cache shares only XLA's part of a compile between processes, not the tracing,
+which is most of a derivative program's cost (the Hohmann deck's reverse-mode flight: 85 CPU s of tracing, 42 s of
+XLA). Targeting, optimisation and the mission-gradient tests differentiate the same missions through the same
+compiled derivative programs (:mod:`flightsim_jax.executive.derivatives`).
 """
 
 import os
@@ -58,6 +64,22 @@ SLOWEST_FIRST = (
 )
 """Test files by decreasing time (``pytest --durations``, summed per file, 2 workers, cold cache: targeting 509 s,
 mission gradients 464 s, Monte Carlo 378 s, ... IMU 21 s), the rest after them in name order."""
+
+
+SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py": "derivatives",
+                "test_optimization.py": "derivatives"}
+"""Test file -> group: the files of a group are one work unit of ``--dist loadfile`` (see Groups above)."""
+
+
+def pytest_xdist_make_scheduler(config, log):
+    from xdist.scheduler import LoadFileScheduling
+
+    class GroupedFiles(LoadFileScheduling):
+        def _split_scope(self, nodeid):
+            path = super()._split_scope(nodeid)
+            return SAME_PROCESS.get(Path(path).name, path)
+
+    return GroupedFiles(config, log)
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -297,7 +297,7 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
 
     t = sens.sensitivities(hohmann_spec, ("semi_major_axis@end", "radius@burn2-"))
     paths = list(t.paths)
-    a, r = t.output_values
+    a, r = t.linearized_values  # vis-viva at the flight the derivatives are of (its recorded steps)
     v = math.sqrt(MU * (2 / r - 1 / a))
     j = paths.index("events.burn2.delta_v[0]")
     rel = t.jac[0, j] / (2 * v * a * a / MU) - 1
@@ -309,9 +309,11 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     assert paths[t.ranking()[0]] == "initial.speed"  # a 1 % faster start moves both outputs most
 
 
-SENSITIVITY_RTOL = 6e-15
-"""da/d(second burn) by reverse mode against vis-viva, relative. Measured: -1.8e-15 (the burn acts on the final
-state through the state jump alone: the derivative of the logged elements at the jump, exact to rounding)."""
+SENSITIVITY_RTOL = 7e-16
+"""da/d(second burn) by reverse mode against vis-viva at the flight the derivatives are of (its recorded steps),
+relative: 3x the measured 2.2e-16, one unit in the last place (the burn acts on the final state through the state
+jump alone). Against the adaptive flight's values instead, which differ by the solver tolerance, the gap is
+1.75e-11."""
 
 
 # --- batched targeting: dispersed samples, each retargeted, under one vmap ------------------------------

@@ -71,6 +71,8 @@ class EventLog(eqx.Module):
     summary_plus: dict
     steps: jnp.ndarray  # (N,) solver steps of the phase that ended in this slot
     solver_result: jnp.ndarray  # (N,) diffrax result code of that phase (0: successful or event)
+    models_minus: object = None  # Models, leaves (N, ...): in force at t⁻ (the phase's), when logged (_run)
+    models_plus: object = None  # Models in force at t⁺
 
     def slot_of(self, k: int):
         """``(slot, fired)``: the slot event ``k`` (input index) fired in, and whether it fired (slot 0 if not).
@@ -114,6 +116,13 @@ class StepRecord(eqx.Module):
 
 def _summary(t, y, out, flat, models):
     return {n: jnp.asarray(quantity_value(n, t, y, out, flat, models), dtype=float) for n in SUMMARY}
+
+
+def summary_value(name: str, t, y: State, models):
+    """One logged quantity (:data:`SUMMARY`) at ``(t, y)`` under ``models``, as the event log computes it: from the
+    state and the models in force (``EventLog.models_minus/plus``), e.g. to differentiate it outside the flight."""
+    _, out = evaluate(t, y, models)
+    return jnp.asarray(quantity_value(name, t, y, out, flatten_outputs(out), models), dtype=float)
 
 
 def _criterion_values(program: Program, t, y, out, flat, models):
@@ -396,9 +405,10 @@ def _event_instants(program: Program, first, t_e, y_minus, models, sol, monitore
 
 
 @eqx.filter_jit
-def _run(program: Program, progress, adjoint, steps=None):
+def _run(program: Program, progress, adjoint, steps=None, log_models=False):
     """The executive: ``(MissionResult, recorded step sizes or None)``; ``steps`` as for :func:`_phase_solve`
-    (``None``, ``"record"``, or a :class:`StepRecord` to replay)."""
+    (``None``, ``"record"``, or a :class:`StepRecord` to replay). ``log_models``: also log the models in force at
+    every t⁻ and t⁺ (``EventLog.models_minus/plus``; :mod:`.derivatives` reads the logged quantities from them)."""
     lay = program.layout
     s = program.structure
     n = len(lay.event_names)
@@ -431,7 +441,7 @@ def _run(program: Program, progress, adjoint, steps=None):
                                jnp.where(first, -1, index), t_e)
         solver_result = jnp.where(sol.result == diffrax.RESULTS.event_occurred, 0, sol.result._value)
         row = (index, jnp.where(hit, t_e, jnp.nan), y_minus, y_plus, summary_minus, summary_plus, models,
-               sol.stats["num_steps"], solver_result,
+               models_plus if log_models else None, sol.stats["num_steps"], solver_result,
                _step_sizes(sol, t, lay.max_steps) if isinstance(steps, str) else None)
         carry = (t_e, y_plus, models_plus, values_plus, fired, last_primary, done | done_new | failed, ref_values,
                  ref_set, history, status)
@@ -451,11 +461,12 @@ def _run(program: Program, progress, adjoint, steps=None):
              jnp.asarray(0))
     carry, rows = jax.lax.scan(slot, carry, (jnp.arange(n, dtype=jnp.int32), steps.sizes if replay else None))
     t_f, y_f, _, _, fired, _, done, _, _, (states, owner), status = carry
-    index, time, minus, plus, sm, sp, phase_models, num_steps, result_codes, recorded = rows
+    index, time, minus, plus, sm, sp, phase_models, plus_models, num_steps, result_codes, recorded = rows
     history = _history_outputs(program, states, owner, phase_models)
     event_time = jnp.full(n, jnp.nan).at[jnp.where(index >= 0, index, n)].set(time, mode="drop")
     status = jnp.where((status == 0) & ~fired[s.last_op], 1, status)
-    log = EventLog(index, time, minus, plus, sm, sp, num_steps, result_codes)
+    log = EventLog(index, time, minus, plus, sm, sp, num_steps, result_codes,
+                   phase_models if log_models else None, plus_models)
     return MissionResult(status, t_f, y_f, fired, event_time, log, program.grid, history), recorded
 
 

@@ -3,9 +3,10 @@
 Every numeric deck value (initial conditions, shared table values, criteria targets, model parameters and
 state jumps, each array element on its own) is named by its deck path and resolved once to the Program leaves
 it feeds; the chosen quantities (an event's t⁻/t⁺ summary, or the end of flight, as in targeting) are then
-differentiated w.r.t. all of them at once by reverse mode (``jax.jacrev``: one backward pass per output
-quantity, whatever the number of inputs). Rows are ranked by the largest effect of a 1 % change of the input
-(``0.01 |x| |dq/dx|``); inputs whose deck value is 0 have no relative scale and follow, ranked by |dq/dx|.
+differentiated w.r.t. all of them at once by reverse mode (one backward pass per output quantity, whatever the
+number of inputs), on the flight's recorded steps, through the mission's shared compiled reverse program
+(:func:`flightsim_jax.executive.derivatives.output_jacobian`: the one targeting and optimisation use). Rows are
+ranked by the largest effect of a 1 % change of the input (``0.01 |x| |dq/dx|``); inputs whose deck value is 0 have no relative scale and follow, ranked by |dq/dx|.
 """
 
 import csv
@@ -18,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
-from ..executive.trajectory import run_mission
+from ..executive import derivatives
+from ..executive.trajectory import record_steps
 from . import targeting as tg
 
 DEFAULT_OUTPUTS = ("apoapsis_altitude@end", "periapsis_altitude@end")
@@ -70,7 +72,9 @@ def numeric_paths(spec) -> list[str]:
 @dataclasses.dataclass
 class SensitivityTable:
     """Derivatives ``jac[i, j] = d outputs[i] / d paths[j]`` [output units per deck unit] at ``values``, with the
-    outputs' values, the paths the resolver refused (with why) and the times spent [s]."""
+    outputs' values, the paths the resolver refused (with why) and the times spent [s]. ``output_values`` are those
+    of the flight with the deck's step control (what ``flightsim run`` flies); ``linearized_values`` those of the
+    flight on its recorded steps, which ``jac`` differentiates (they differ by the solver's tolerance)."""
 
     paths: tuple
     values: np.ndarray
@@ -80,6 +84,7 @@ class SensitivityTable:
     skipped: list
     resolve_seconds: float  # probing each path alone (to list the refused ones), then resolving all together
     derivative_seconds: float
+    linearized_values: np.ndarray
 
     def effect(self) -> np.ndarray:
         """Change of each output for a 1 % change of each input, (m, n); nan for an input whose deck value is 0
@@ -104,21 +109,20 @@ class SensitivityTable:
 
 
 class _Outputs(eqx.Module):
-    resolution: tg.Resolution
     event: tuple = eqx.field(static=True)
     side: tuple = eqx.field(static=True)
     quantity: tuple = eqx.field(static=True)
 
 
-@eqx.filter_jit
-def _jacobian(values, program, o: _Outputs):
-    def f(v):
-        p = o.resolution.apply(program, [v[i] for i in range(v.shape[0])])
-        result = run_mission(p)
-        achieved, fired = tg.achieved_values(result, o.event, o.side, o.quantity)
-        return achieved, (achieved, result.status, fired)
+def _program_of(values, program, resolution: tg.Resolution):
+    return resolution.apply(program, [values[i] for i in range(values.shape[0])])
 
-    return jax.jacrev(f, has_aux=True)(values)
+
+def _outputs_of(result, o: _Outputs):
+    return tg.achieved_values(result, o.event, o.side, o.quantity, logged=False)[0]
+
+
+_achieved = eqx.filter_jit(lambda result, o: tg.achieved_values(result, o.event, o.side, o.quantity))
 
 
 def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -> SensitivityTable:
@@ -154,16 +158,23 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -
     if progress:
         progress(f"{len(good)} inputs resolved ({len(skipped)} refused) in {resolve_s:.1f} s; "
                  f"differentiating {len(achieves)} outputs by reverse mode …")
-    o = _Outputs(resolution, tuple(-1 if a.event == tg.END else names.index(a.event) for a in achieves),
+    o = _Outputs(tuple(-1 if a.event == tg.END else names.index(a.event) for a in achieves),
                  tuple(a.side for a in achieves), tuple(a.quantity for a in achieves))
     values = np.array([float(np.asarray(v)) for v in resolution.nominal])
     t1 = time.perf_counter()
-    jac, (achieved, status, fired) = jax.device_get(_jacobian(jnp.asarray(values), program, o))
+    flown, record = record_steps(program)
+    achieved, fired = jax.device_get(_achieved(flown, o))
+    status = flown.status
+    outputs_of = jax.tree_util.Partial(_outputs_of, o=o)
+    jac, replayed = derivatives.output_jacobian(
+        jax.tree_util.Partial(_program_of, program=program, resolution=resolution), jnp.asarray(values), outputs_of,
+        record, "reverse")
+    linearized = np.asarray(derivatives.evaluate_at(outputs_of, replayed))
     deriv_s = time.perf_counter() - t1
     if int(status) != 0 or not bool(fired):
         raise InputError(f"the mission does not complete (status {int(status)}) or an output's event did not fire")
     return SensitivityTable(tuple(good), values, tuple(outputs), np.asarray(achieved), np.asarray(jac), skipped,
-                            resolve_s, deriv_s)
+                            resolve_s, deriv_s, linearized)
 
 
 def format_table(t: SensitivityTable, top=25) -> str:

@@ -54,7 +54,8 @@ import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
 from .._math.quaternion import safe_norm
-from ..executive.trajectory import SUMMARY, record_steps, run_mission
+from ..executive import derivatives
+from ..executive.trajectory import SUMMARY, record_steps, run_mission, summary_value
 
 from .paths import Resolution, deck_value, resolve, with_deck_value
 
@@ -354,11 +355,13 @@ def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
 # --- the residual and its Jacobian (one compiled function) ----------------------------------------
 
 
-def achieved_values(result, event, side, quantity):
+def achieved_values(result, event, side, quantity, logged=True):
     """The achieved quantities of a :class:`MissionResult`: per achieve, ``log.summary_minus/plus[quantity]`` of
     the slot where ``event`` fired (found through ``log.index``), or t⁺ of the last slot that fired for the
     end of flight (``studies.montecarlo.END_OF_FLIGHT``). Also returns whether every named event fired (nan
-    values where one did not)."""
+    values where one did not). ``logged=False``: the summary quantities evaluated again from the logged state and
+    the models in force there (``EventLog.models_minus/plus``, which :mod:`~flightsim_jax.executive.derivatives`
+    logs), the values it differentiates."""
     last = result.log.last_slot()
     values, ok = [], []
     for k, s, q in zip(event, side, quantity):
@@ -374,8 +377,12 @@ def achieved_values(result, event, side, quantity):
             value = JUMP_QUANTITIES[q](minus_state, plus_state)
         elif q in STATE_QUANTITIES:
             value = STATE_QUANTITIES[q](states.r[slot], states.v[slot])
-        else:
+        elif logged:
             value = table[q][slot]
+        else:
+            models = result.log.models_minus if minus else result.log.models_plus
+            at = lambda tree: jax.tree.map(lambda a: a[slot], tree)  # noqa: E731
+            value = summary_value(q, jnp.where(fired, result.log.time[slot], 0.0), at(states), at(models))
         values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
     return jnp.stack(values), jnp.all(jnp.stack(ok))
@@ -398,7 +405,7 @@ def _residual(x, program, c: _Compiled, adjoint, steps):
 
 
 def _jacobian(x, program, c: _Compiled, mode):
-    """``(r, J, aux)`` at ``x``. The mission is flown once with the deck's step control, which gives r (what
+    """``(r, J, aux)`` at ``x``, as one traceable function (batched targeting vmaps it). The mission is flown once with the deck's step control, which gives r (what
     ``flightsim run`` of the targeted deck flies) and records the steps; J is the derivative of the flight on those
     steps (``run_mission(steps=)``), so that ``jacfwd`` and ``jacrev`` differentiate the same discrete flight (an
     adaptive flight's step sequence moves with the last bits of the arithmetic, and so would its derivatives)."""
@@ -411,22 +418,28 @@ def _jacobian(x, program, c: _Compiled, mode):
     return r, jac, aux
 
 
-@eqx.filter_jit
-def _value_and_jacobian_forward(x, program, c):
-    return _jacobian(x, program, c, "forward")
+def _residual_values(result, c: _Compiled):
+    """The residuals differentiated by :func:`value_and_jacobian` (logged quantities from the logged states)."""
+    achieved, _ = achieved_values(result, c.event, c.side, c.quantity, logged=False)
+    return (achieved - c.desired) / c.tolerance
 
 
-@eqx.filter_jit
-def _value_and_jacobian_reverse(x, program, c):
-    return _jacobian(x, program, c, "reverse")
+_residuals = eqx.filter_jit(_residuals_of)
 
 
 def value_and_jacobian(prep: Prepared, x):
     """``(r, J, (achieved, mission status, all named events fired))`` at scaled varies ``x`` (NumPy); J is
-    d r / d x, by ``jacfwd`` or ``jacrev`` as ``prep.mode`` says. Compiled once per mission structure."""
-    fn = _value_and_jacobian_forward if prep.mode == "forward" else _value_and_jacobian_reverse
-    r, jac, (achieved, status, fired) = jax.device_get(fn(jnp.asarray(x, dtype=float), prep.program, prep.compiled))
-    return np.asarray(r), np.asarray(jac), (np.asarray(achieved), int(status), bool(fired))
+    d r / d x, by forward or reverse mode as ``prep.mode`` says. As :func:`_jacobian` (r from the flight with the deck's
+    step control, J from the flight on its recorded steps), through the mission's shared compiled derivative programs
+    (:mod:`flightsim_jax.executive.derivatives`): every study of a mission structure, whatever it varies and reads,
+    compiles the flight's derivative once."""
+    x = jnp.asarray(x, dtype=float)
+    program_of = jax.tree_util.Partial(_program_at, program=prep.program, c=prep.compiled)
+    flown, record = record_steps(derivatives.evaluate_at(program_of, x))
+    r, (achieved, status, fired) = jax.device_get(_residuals(flown, prep.compiled))
+    jac, _ = derivatives.output_jacobian(program_of, x, jax.tree_util.Partial(_residual_values, c=prep.compiled),
+                                         record, prep.mode)
+    return np.asarray(r), jac, (np.asarray(achieved), int(status), bool(fired))
 
 
 # --- the iteration ------------------------------------------------------------------------------------
