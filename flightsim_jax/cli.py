@@ -57,7 +57,11 @@ def cmd_run(args) -> int:
     print(f"done in {time.perf_counter() - t1:.1f} s (compile + run)\n")
     print(format_event_table(program, result))
     if args.out:
-        files = write_all(args.out, program, result, figures=not args.no_figures)
+        try:
+            files = write_all(args.out, program, result, figures=not args.no_figures)
+        except ValueError as err:  # the deck's output quantities do not cover the figures
+            print(f"no figures: {err}")
+            files = write_all(args.out, program, result, figures=False)
         print("\nwrote " + ", ".join(str(f) for f in files))
     return 0 if int(result.status) == 0 else 3
 

@@ -7,6 +7,7 @@ Adding a model: write its class, re-export it, and add one line here; the shared
 from .dynamics import kinematics as kin
 from .environment import atmosphere as atm, earth, gravity as grav, wind
 from .gnc import control, guidance as gd, imu, peg, sensors
+from .tracking import radar
 from .vehicle import aerodynamics as aero, mass, propulsion as prop
 
 MODELS = {
@@ -30,14 +31,15 @@ MODELS = {
                      "mach_table_drag": aero.MachTableDrag, "body_coefficients": aero.BodyCoefficients},
     "mass": {"null": mass.NullMass, "rigid": mass.RigidMass, "variable": mass.VariableMass,
              "staged": mass.StagedMass},
+    "tracking": {"null": radar.NullTracking, "ground_radar": radar.GroundRadar},  # stations: [[tracking.stations]]
     "translational": {"null": kin.NullTranslational, "newton_eci": kin.NewtonECI},
     "rotational": {"null": kin.NullRotational, "3dof": kin.ThreeDOFAttitude, "6dof": kin.RigidBody6DOF},
 }
 
 DEFAULTS = {"earth": "wgs84", "gravity": "null", "atmosphere": "null", "wind": "null", "sensors": "null",
             "guidance": "null", "control": "null", "propulsion": "null", "aerodynamics": "null", "mass": "null",
-            "translational": "newton_eci", "rotational": "6dof"}
+            "tracking": "null", "translational": "newton_eci", "rotational": "6dof"}
 """Model of each slot when the first event does not name one (as ``Models()``)."""
 
-FIXED_SLOTS = ("earth", "translational", "rotational")
+FIXED_SLOTS = ("earth", "translational", "rotational", "tracking")
 """Slots whose model may not change at a later event (their parameters may)."""

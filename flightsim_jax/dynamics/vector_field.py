@@ -48,6 +48,8 @@ from ..vehicle._base import (
 from ..vehicle.aerodynamics import NullAerodynamics
 from ..vehicle.mass import NullMass
 from ..vehicle.propulsion import NullPropulsion
+from ..tracking._base import AbstractTracking
+from ..tracking.radar import NullTracking
 from .kinematics import AbstractRotational, AbstractTranslational, NewtonECI, RigidBody6DOF
 from .state import State
 
@@ -62,6 +64,7 @@ SLOTS = (
     "propulsion",
     "aerodynamics",
     "mass",
+    "tracking",
     "translational",
     "rotational",
 )
@@ -82,6 +85,7 @@ class Models(eqx.Module):
     propulsion: AbstractPropulsion = eqx.field(default_factory=NullPropulsion)
     aerodynamics: AbstractAerodynamics = eqx.field(default_factory=NullAerodynamics)
     mass: AbstractMass = eqx.field(default_factory=NullMass)
+    tracking: AbstractTracking = eqx.field(default_factory=NullTracking)  # ground stations: observers only
     translational: AbstractTranslational = eqx.field(default_factory=NewtonECI)
     rotational: AbstractRotational = eqx.field(default_factory=RigidBody6DOF)
 
@@ -117,6 +121,8 @@ class Outputs(eqx.Module):
     body_rate: jnp.ndarray  # body rate w.r.t. ECI, body axes [rad/s] (the state's; what gyros sense in 6DOF)
     discrete: dict = eqx.field(default_factory=dict)  # held discrete states of the sampled models: slot -> state
     # (names "discrete.<slot>.<key>", e.g. "discrete.sensors.dtheta"); empty without sampled models
+    tracking: dict = eqx.field(default_factory=dict)  # ground stations' view of the vehicle: name -> StationOut
+    # (names "tracking.<station>.<quantity>", e.g. "tracking.KWAJ.elevation_margin"); empty without stations
 
 
 def air_data(v_air_body, w_air_body, atm: AtmosphereOut) -> AirData:
@@ -229,6 +235,8 @@ def evaluate(t, y: State, models: Models):
     w_air_body = y.w - rotate_inverse(q_att, w_earth)
     air = air_data(rotate_inverse(q_att, v_air_eci), w_air_body, atm)
     aero = models.aerodynamics(air)
+    # 7b. tracking: ground stations observe the vehicle (Earth-fixed position and Earth-relative velocity)
+    tracking = models.tracking(r_ecef, ecef_from_eci(earth, t, v_rel_eci), earth)
     # 8. kinematics
     force_body = prop.force_body + aero.force_body
     moment_body = prop.moment_body + aero.moment_body + ctl.moment_body
@@ -265,6 +273,7 @@ def evaluate(t, y: State, models: Models):
         specific_force_body=force_body / y.m,
         body_rate=y.w,
         discrete={slot: d["state"] for slot, d in y.discrete.items()},
+        tracking=tracking,
     )
     flat = flatten_outputs(out)
     unknown = sorted(set(y.extras) - set(flat))

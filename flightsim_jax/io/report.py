@@ -182,14 +182,45 @@ def write_figures(out_dir, program, result) -> list[Path]:
     return files
 
 
+_TRACKING_UNITS = {"time": ("time_s", 1.0), "visible": ("visible", 1.0), "range": ("range_m", 1.0),
+                   "azimuth": ("azimuth_deg", None), "elevation": ("elevation_deg", None),
+                   "range_rate": ("range_rate_m_s", 1.0)}
+
+
+def write_tracking_tables(out_dir, program, result) -> list[Path]:
+    """CSV per ground station (``tracking_<NAME>.csv``): time, visible, range, azimuth, elevation, range rate,
+    true and measured (angles in degrees; measured values ``nan`` where the station has no track), on
+    the output grid up to the end of flight. None without stations (:mod:`flightsim_jax.tracking`)."""
+    from ..tracking.table import tracking_table_numpy
+
+    files = []
+    for name, cols in tracking_table_numpy(program, result).items():
+        header, data = [], []
+        for col, values in cols.items():
+            base = col.removeprefix("measured_")
+            label, scale = _TRACKING_UNITS[base]
+            header.append(("measured_" if col != base else "") + label)
+            data.append(np.rad2deg(values) if scale is None else values * scale)
+        p = Path(out_dir) / f"tracking_{name}.csv"
+        with open(p, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            for row in np.stack(data, axis=1):
+                w.writerow([repr(float(x)) for x in row])
+        files.append(p)
+    return files
+
+
 def write_all(out_dir, program, result, figures=True) -> list[Path]:
-    """Write the event log, history, summary and (optionally) figures into ``out_dir``."""
+    """Write the event log, history, summary, the tracking tables (a deck with ground stations) and (optionally)
+    figures into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "events.csv", out / "history.csv", out / "summary.json"]
     write_event_log(files[0], program, result)
     write_history(files[1], program, result)
     files[2].write_text(json.dumps(summary(program, result), indent=2))
+    files += write_tracking_tables(out, program, result)
     if figures:
         files += write_figures(out, program, result)
     return files

@@ -26,6 +26,7 @@ from ..executive.program import SOLVERS, Layout, Program
 from ..executive.sampled import initial_discrete
 from ..executive.switch import Switch
 from ..registry import DEFAULTS, FIXED_SLOTS, MODELS
+from ..tracking.deck import radar_from_deck, table_output_names
 from . import _sequencing as seq
 from .criteria import DIRECTIONS
 from .quantities import ANGULAR_RATE_EXTRA
@@ -329,20 +330,46 @@ def build_mission(spec: MissionSpec) -> Program:
     structure = _event_sequence(events)
     names = [e.name for e in events]
     _check_plain_fields(spec, names)
+    t0 = float(spec.initial.get("t0", 0.0))
+    radar = _tracking(spec, events, t0)
     tables = _shared_tables(spec)
     launch_frame = _launch_frame(spec, events)
     selection = _model_selection(events, tables, launch_frame)
-    table, mask, from_event, models0 = _data_region(events, selection)
-    t0 = float(spec.initial.get("t0", 0.0))
+    table, mask, from_event, models0 = _with_tracking(radar, len(events), *_data_region(events, selection))
     models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0,
                            jax.tree.map(lambda c: c[0], from_event))
     y0 = _initial_state(spec, models0)
     sampled = _sampled_slots(spec, events, selection, table)
-    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates, sampled)
+    layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates, sampled,
+                                               table_output_names(radar))
     jettison, dmass, dv, dv_eci = _jumps(events, selection)
     grid = _output_grid(spec, t0)
     return Program(layout, structure, models0, table, mask, from_event, targets, scales, jettison, dmass, dv, dv_eci,
                    y0, jnp.asarray(t0), jnp.asarray(float(spec.solver.t_max)), jnp.asarray(grid))
+
+
+def _tracking(spec, events, t0):
+    """The deck's ground stations as the tracking slot's :class:`GroundRadar` (``None`` without any), checked; the
+    stations are the mission's, from the first event on, and no event gives the tracking slot inputs."""
+    for k, e in enumerate(events):
+        if "tracking" in e.inputs:
+            raise deck_error(f"events[{k}] ({e.name}).tracking", "ground stations are given in [[tracking.stations]] "
+                             "(for the whole mission), not as event inputs")
+    if not isinstance(spec.tracking, (list, tuple)):
+        raise deck_error("tracking.stations", f"expected an array of tables, got {spec.tracking!r}")
+    return radar_from_deck(spec.tracking, t0, float(spec.output.dt))
+
+
+def _with_tracking(radar, n_events, table, mask, from_event, models0):
+    """The data region with the stations in the tracking slot: the same at every event (no event sets them)."""
+    if radar is None:
+        return table, mask, from_event, models0
+    slot = lambda m: m.tracking  # noqa: E731
+    stacked = jax.tree.map(lambda x: jnp.asarray(np.broadcast_to(np.asarray(x), (n_events,) + np.shape(x))), radar)
+    never = jax.tree.map(lambda x: jnp.zeros(x.shape, bool), stacked)
+    zero = jax.tree.map(lambda x: jnp.zeros(x.shape, jnp.int32), stacked)
+    return (eqx.tree_at(slot, table, stacked), eqx.tree_at(slot, mask, never), eqx.tree_at(slot, from_event, zero),
+            eqx.tree_at(slot, models0, radar))
 
 
 def _event_sequence(events):
@@ -553,7 +580,7 @@ MAX_INTERVALS = 10_000_000
 """The most sample intervals a phase may hold (the static bound of the sampled-phase loop)."""
 
 
-def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 0)):
+def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 0), extra_outputs=()):
     """Every criterion's quantity checked against the quantities the models provide (the rest of each
     criterion was checked by :func:`_check_plain_fields`) and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
     available = _available_quantities(models0, y0)
@@ -571,7 +598,8 @@ def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 
     layout = Layout(
         event_names=tuple(names), event_classes=tuple(e.event_class for e in events), criterion_event=tuple(ev),
         criterion_quantity=tuple(qty), criterion_direction=tuple(direc), criterion_since=tuple(since),
-        output_names=tuple(_check_outputs(spec, available)), switched_slots=tuple(
+        output_names=tuple(dict.fromkeys((*_check_outputs(spec, available), *extra_outputs))) if spec.output.dt > 0
+        else tuple(_check_outputs(spec, available)), switched_slots=tuple(
             sl for sl in SLOTS if len(candidates[sl]) > 1), candidate_names=tuple(tuple(candidates[sl]) for sl in SLOTS),
         solver=s.solver, rtol=float(s.rtol), atol=float(s.atol), max_steps=int(s.max_steps),
         min_altitude=None if s.min_altitude is None else float(s.min_altitude),

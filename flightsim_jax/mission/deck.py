@@ -18,15 +18,21 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
     [optimization]   vary / objective / constraint (:func:`flightsim_jax.studies.optimization.problem_from_deck`);
                      ``run`` ignores it
+    [[tracking.stations]]  name, latitude_deg, longitude_deg, height_m, mask_deg, period, range_bias, range_sigma,
+                     azimuth_bias_deg, azimuth_sigma_deg, elevation_bias_deg, elevation_sigma_deg, range_rate_bias,
+                     range_rate_sigma: ground radar stations (:mod:`flightsim_jax.tracking.radar`), in the
+                     tracking slot from the first event on
 """
 
 import tomllib
 from pathlib import Path
 
 from .._checks import InputError, deck_error, did_you_mean
+from ..tracking.deck import STATION_KEYS, STATION_REQUIRED
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
-_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting", "optimization"}
+_TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting", "optimization",
+        "tracking"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -89,6 +95,10 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         if isinstance(optional.get("delta_v"), list):
             optional["delta_v"] = tuple(optional["delta_v"])
         events.append(EventSpec(name=name, criteria=tuple(criteria), inputs=inputs, **optional))
+    tracking = _table("tracking", data.get("tracking", {}), {"stations"})
+    stations = []
+    for i, st in enumerate(_array_of_tables("tracking.stations", tracking.get("stations", []))):
+        stations.append(dict(_table(f"tracking.stations[{i}]", st, STATION_KEYS, required=STATION_REQUIRED)))
     from ..studies.dispersions import dispersions_from_deck  # the studies' section (checked there; run ignores it)
 
     return MissionSpec(
@@ -97,6 +107,7 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
         targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
         optimization=dict(_table("optimization", data["optimization"])) if "optimization" in data else None,
+        tracking=tuple(stations),
     )
 
 
