@@ -1,5 +1,6 @@
 """The tracking table of a mission run: per station, on the output grid, true and measured values."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,9 +33,14 @@ def tracking_table(program, result) -> dict:
                 **{f"measured_{q}": measured[n][q] for q in MEASURED}} for n in radar.names}
 
 
+_tracking_table_jit = eqx.filter_jit(tracking_table)
+
+
 def tracking_table_numpy(program, result) -> dict:
-    """:func:`tracking_table` as NumPy arrays, rows up to the end of the flight (for writers)."""
+    """:func:`tracking_table` (compiled) as NumPy arrays, rows up to the end of the flight (for writers)."""
+    if stations(program) is None:
+        return {}
     res = jax.device_get(result)
     keep = np.asarray(res.grid) <= float(res.t_final)
-    table = jax.device_get(tracking_table(program, result))
-    return {n: {c: np.asarray(v)[keep] for c, v in cols.items()} for n, cols in table.items()}
+    table = jax.device_get(_tracking_table_jit(program, result))
+    return {n: {c: np.asarray(table[n][c])[keep] for c in COLUMNS} for n in stations(program).names} if table else {}
