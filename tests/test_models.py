@@ -34,6 +34,7 @@ import pytest
 import flightsim_jax.dynamics as fdyn
 import flightsim_jax.environment as fenv
 import flightsim_jax.gnc as fgnc
+import flightsim_jax.tracking as ftrk
 import flightsim_jax.vehicle as fveh
 from flightsim_jax import InputError, Table1D
 from flightsim_jax._math.quaternion import quat_multiply
@@ -237,6 +238,15 @@ ROTATIONAL_X = (
 )
 
 
+def _tracking_call(model, x):
+    # the input is passed through beside the stations' outputs, so that the station-less Null model has a float
+    # output too (as the sensors' Null passes the truth)
+    return model(x["r_ecef"], x["v_ecef"], EllipsoidalEarth()), x["r_ecef"]
+
+
+TRACKING_X = {"r_ecef": a([-5.9e6, 1.9e6, 1.2e6]), "v_ecef": a([1.2e3, 5.1e3, 5.0e3])}  # ~300 km up, near 11 N 162 E
+
+
 # --- the registry ------------------------------------------------------------------------------------
 
 
@@ -350,6 +360,13 @@ REGISTRY = [
                    accel_quantum=a([0.07, 0.07, 0.07])),  # quanta coarse enough that the finite differences stay
           # between rounding steps (a zero quantum, perturbed, would switch quantisation on)
           _sampled_call, (NAV_IMU,)),
+    # tracking
+    Entry("tracking-null", ftrk.NullTracking(), _tracking_call, TRACKING_X),
+    Entry("tracking-ground-radar",
+          ftrk.GroundRadar(names=("KWAJ", "GUAM"), latitude=a([0.14, 0.087]), longitude=a([2.94, 2.65]),
+                           height=a([40.0, 120.0]), mask=a([0.087, 0.035]), period=a([0.5, 1.0]),
+                           range_bias=a([15.0, 0.0]), range_sigma=a([4.0, 10.0]), azimuth_sigma=a([2e-4, 1e-3])),
+          _tracking_call, TRACKING_X),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),
     Entry("translational-newton", NewtonECI(), _translational_call, TRANSLATIONAL_X),

@@ -65,8 +65,7 @@ def topocentric(r_ecef, v_ecef, r_station, latitude, longitude):
 
 
 def _per_station(default):
-    return eqx.field(converter=lambda x: jnp.atleast_1d(jnp.asarray(x, dtype=float)) + 0.0,
-                     default_factory=lambda: jnp.asarray([default]))
+    return eqx.field(converter=lambda x: jnp.asarray(x, dtype=float) + 0.0, default_factory=lambda: jnp.asarray(default))
 
 
 @final
@@ -79,7 +78,8 @@ class NullTracking(AbstractTracking):
 
 @final
 class GroundRadar(AbstractTracking):
-    """Ground radar stations; every field but ``names`` and ``t_ref`` has one entry per station, shape (S,).
+    """Ground radar stations; every field but ``names`` and ``t_ref`` has one entry per station, shape (S,) (or a
+    scalar, the same for every station).
 
     Angles in radians (a deck gives them in degrees, ``<field>_deg``). Outputs, per station ``NAME``:
     ``tracking.NAME.range`` [m], ``.azimuth`` [rad], ``.elevation`` [rad], ``.range_rate`` [m/s],
@@ -112,7 +112,8 @@ class GroundRadar(AbstractTracking):
         check_shape("GroundRadar.t_ref", self.t_ref, ())
         check_finite("GroundRadar.t_ref", self.t_ref)
         for name in self._per_station_fields():
-            check_shape(f"GroundRadar.{name}", getattr(self, name), (s,))
+            if np.shape(getattr(self, name)) != ():
+                check_shape(f"GroundRadar.{name}", getattr(self, name), (s,))
             check_finite(f"GroundRadar.{name}", getattr(self, name))
         for name in ("latitude", "mask"):
             v = _concrete(getattr(self, name))
@@ -129,14 +130,18 @@ class GroundRadar(AbstractTracking):
     def _per_station_fields(cls):
         return tuple(f for f in cls.__dataclass_fields__ if f not in ("names", "t_ref"))
 
+    def per_station(self, name):
+        """Field ``name`` with one entry per station, (S,)."""
+        return jnp.broadcast_to(getattr(self, name), (len(self.names),))
+
     def station_ecef(self, earth):
         """ECEF positions [m] of the stations, (S, 3)."""
-        return jax.vmap(earth.ecef_from_geodetic)(self.latitude, self.longitude, self.height)
+        return jax.vmap(earth.ecef_from_geodetic)(*(self.per_station(n) for n in ("latitude", "longitude", "height")))
 
     def __call__(self, r_ecef, v_ecef, earth):
         rng, az, el, rr = jax.vmap(topocentric, in_axes=(None, None, 0, 0, 0))(
-            r_ecef, v_ecef, self.station_ecef(earth), self.latitude, self.longitude)
-        margin = el - self.mask
+            r_ecef, v_ecef, self.station_ecef(earth), self.per_station("latitude"), self.per_station("longitude"))
+        margin = el - self.per_station("mask")
         visible = (margin > 0).astype(float)
         return {n: StationOut(rng[i], az[i], el[i], rr[i], margin[i], visible[i]) for i, n in enumerate(self.names)}
 
@@ -155,13 +160,13 @@ def measure(radar: GroundRadar, key, t, true: dict) -> dict:
     out = {}
     stream = jax.random.fold_in(key, TRACKING_STREAM)
     for i, name in enumerate(radar.names):
-        k = jnp.round((t - radar.t_ref) / radar.period[i])
+        k = jnp.round((t - radar.t_ref) / radar.per_station("period")[i])
         skey = jax.random.fold_in(stream, i)
         noise = jax.vmap(lambda kk: jax.random.normal(jax.random.fold_in(skey, kk.astype(jnp.uint32)), (4,)))(k)
         seen = true[name]["visible"] > 0.5
         station = {}
         for j, q in enumerate(MEASURED):
-            m = true[name][q] + getattr(radar, f"{q}_bias")[i] + getattr(radar, f"{q}_sigma")[i] * noise[:, j]
+            m = true[name][q] + radar.per_station(f"{q}_bias")[i] + radar.per_station(f"{q}_sigma")[i] * noise[:, j]
             if q == "azimuth":
                 m = jnp.mod(m, 2.0 * jnp.pi)
             station[q] = jnp.where(seen, m, jnp.nan)
