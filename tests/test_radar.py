@@ -208,8 +208,13 @@ def test_vmap_equals_loop(mission):
                             (jnp.asarray([0, i], jnp.uint32), trk.range_bias.at[0].add(3.0 * i),
                              trk.range_sigma.at[0].multiply(1.0 + i)))
                 for i in range(3)]
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *programs)
-    got = eqx.filter_jit(jax.vmap(tracking_table, in_axes=(0, None)))(batch, result)
+    keys, radars = (jax.tree.map(lambda *xs: jnp.stack(xs), *parts) for parts in zip(
+        *((p.key, p.models.tracking) for p in programs)))
+
+    def table(key, radar):  # the program with this key and these stations
+        return tracking_table(eqx.tree_at(lambda p: (p.key, p.models.tracking), program, (key, radar)), result)
+
+    got = eqx.filter_jit(jax.vmap(table))(keys, radars)
     keep = np.asarray(result.grid) <= float(result.t_final)
     for i, p in enumerate(programs):
         want = tracking_table_numpy(p, result)  # the compiled table of write_all, one program at a time
