@@ -365,7 +365,8 @@ REGISTRY = [
     Entry("tracking-ground-radar",
           ftrk.GroundRadar(names=("KWAJ", "GUAM"), latitude=a([0.14, 0.087]), longitude=a([2.94, 2.65]),
                            height=a([40.0, 120.0]), mask=a([0.087, 0.035]), period=a([0.5, 1.0]),
-                           range_bias=a([15.0, 0.0]), range_sigma=a([4.0, 10.0]), azimuth_sigma=a([2e-4, 1e-3])),
+                           range_bias=a([15.0, 0.0]), range_sigma=a([4.0, 10.0]),
+                           azimuth_sigma=a([2e-4, 1e-3])),
           _tracking_call, TRACKING_X),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),

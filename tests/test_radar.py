@@ -15,7 +15,6 @@ import time
 import tomllib
 from pathlib import Path
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp

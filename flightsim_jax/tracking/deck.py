@@ -51,9 +51,11 @@ def radar_from_deck(stations, t0: float, output_dt: float):
         path = f"{path} ({name})"
         v = {k: _number(f"{path}.{k}", st.get(k, d)) for k, d in STATION_KEYS.items() if k != "name"}
         if not -90.0 <= v["latitude_deg"] <= 90.0:
-            raise deck_error(f"{path}.latitude_deg", f"expected a latitude within [-90, 90] deg, got {v['latitude_deg']!r}")
+            raise deck_error(f"{path}.latitude_deg",
+                             f"expected a latitude within [-90, 90] deg, got {v['latitude_deg']!r}")
         if not -90.0 <= v["mask_deg"] <= 90.0:
-            raise deck_error(f"{path}.mask_deg", f"expected an elevation mask within [-90, 90] deg, got {v['mask_deg']!r}")
+            raise deck_error(f"{path}.mask_deg",
+                             f"expected an elevation mask within [-90, 90] deg, got {v['mask_deg']!r}")
         if v["height_m"] < MIN_HEIGHT:
             raise deck_error(f"{path}.height_m", f"expected a height >= {MIN_HEIGHT:g} m above the ellipsoid (more "
                              f"than 1 km below it is no station), got {v['height_m']!r}")

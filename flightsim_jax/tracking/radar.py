@@ -65,7 +65,8 @@ def topocentric(r_ecef, v_ecef, r_station, latitude, longitude):
 
 
 def _per_station(default):
-    return eqx.field(converter=lambda x: jnp.asarray(x, dtype=float) + 0.0, default_factory=lambda: jnp.asarray(default))
+    return eqx.field(converter=lambda x: jnp.asarray(x, dtype=float) + 0.0,
+                     default_factory=lambda: jnp.asarray(default))
 
 
 @final
@@ -81,9 +82,10 @@ class GroundRadar(AbstractTracking):
     """Ground radar stations; every field but ``names`` and ``t_ref`` has one entry per station, shape (S,) (or a
     scalar, the same for every station).
 
-    Angles in radians (a deck gives them in degrees, ``<field>_deg``). Outputs, per station ``NAME``:
-    ``tracking.NAME.range`` [m], ``.azimuth`` [rad], ``.elevation`` [rad], ``.range_rate`` [m/s],
-    ``.elevation_margin`` [rad], ``.visible`` [-] (true values; see the module docstring).
+    Angles in radians (``[[tracking.stations]]`` gives them in degrees, see
+    :data:`~flightsim_jax.tracking.deck.STATION_KEYS`). Outputs, per station ``NAME``: ``tracking.NAME.range`` [m],
+    ``.azimuth`` [rad], ``.elevation`` [rad], ``.range_rate`` [m/s], ``.elevation_margin`` [rad], ``.visible`` [-]
+    (true values; see the module docstring).
     """
 
     names: tuple = eqx.field(static=True)  # station names (no '.'), unique
