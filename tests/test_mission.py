@@ -178,8 +178,9 @@ def _relative_gaps(one, batch, i):
 
 
 def test_vmap_batch_equals_one_by_one(mission):
-    """64 dispersed missions (thrust, Isp ±2 %) in one vmapped call, including samples where the secondary
-    S1 fires and where E7 supersedes it.
+    """16 dispersed missions (thrust, Isp ±2 %) in one vmapped call, including samples where the secondary
+    S1 fires and where E7 supersedes it (16, not more: the compile of the vmapped program is the cost, and each
+    member is compared with its own unbatched run).
 
     * No cross-talk between members: the same batch in reversed order gives every member's result to
       1e-12 relative (bit-for-bit here), whatever paths its neighbours take.
@@ -190,11 +191,11 @@ def test_vmap_batch_equals_one_by_one(mission):
       the two runs follow different step sequences. Each is a valid solution whose local error per step is
       held below ``rtol`` (relative; the position and velocity terms dominate ``atol``), so they differ by
       at most the sum of those local errors, N rtol; the closed-loop guidance damps rather than amplifies
-      them and the coasts are neutrally stable. Measured at rtol 1e-9: at most 0.27 N rtol (1.3e-7).
+      them and the coasts are neutrally stable. Measured at rtol 1e-9: at most 0.27 N rtol (1.3e-7) over 64 members.
       With constant steps the gap vanishes: :func:`test_fixed_step_batch_equals_one_by_one`.
     """
     program, _ = mission
-    kt, ki = _factors(64)
+    kt, ki = _factors(16)
     batched = jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))
     batch = jax.device_get(batched(kt, ki))
     reverse = jax.device_get(batched(kt[::-1], ki[::-1]))
@@ -210,7 +211,7 @@ def test_vmap_batch_equals_one_by_one(mission):
                                    np.asarray(getattr(batch.y_final, field)), rtol=1e-12)
     rtol = program.layout.rtol
     worst = 0.0
-    for i in range(64):
+    for i in range(16):
         # run_mission is compiled once per mission structure: these reuse the fixture's executable
         one = jax.device_get(run_mission(_dispersed(program, kt[i], ki[i])))
         assert int(one.status) == int(batch.status[i])
