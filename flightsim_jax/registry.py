@@ -6,7 +6,7 @@ Adding a model: write its class, re-export it, and add one line here; the shared
 
 from .dynamics import kinematics as kin
 from .environment import atmosphere as atm, earth, gravity as grav, wind
-from .gnc import control, guidance as gd, imu, peg, sensors
+from .gnc import control, guidance as gd, imu, navigation, peg, sensors
 from .vehicle import aerodynamics as aero, mass, propulsion as prop
 
 MODELS = {
@@ -17,7 +17,7 @@ MODELS = {
                    "us1976": atm.US1976Atmosphere},
     "wind": {"null": wind.NullWind, "constant": wind.ConstantWind, "linear_shear": wind.LinearShearWind,
              "tabulated": wind.TabulatedWind},
-    "sensors": {"null": sensors.NullSensors, "imu": imu.IMU},
+    "sensors": {"null": sensors.NullSensors, "imu": imu.IMU, "imu_strapdown": navigation.StrapdownIMU},
     "guidance": {"null": gd.NullGuidance, "constant_attitude": gd.ConstantAttitude, "vertical_rise": gd.VerticalRise,
                  "pitch_over": gd.PitchOver, "zero_lift": gd.ZeroLift, "linear_tangent": gd.LinearTangent,
                  "pitch_program": gd.PitchProgram, "velocity_required": gd.VelocityRequired,

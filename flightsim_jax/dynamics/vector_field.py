@@ -31,7 +31,9 @@ from ..gnc._base import (
     ControlOut,
     GuidanceCommand,
     Navigation,
+    NavigationError,
     is_sampled,
+    navigation_error,
 )
 from ..gnc.control import NullControl
 from ..gnc.guidance import NullGuidance
@@ -115,6 +117,7 @@ class Outputs(eqx.Module):
     acceleration: jnp.ndarray  # non-gravitational specific force, ECI [m/s^2]
     specific_force_body: jnp.ndarray  # the same in body axes of the acting attitude [m/s^2] (what accelerometers sense)
     body_rate: jnp.ndarray  # body rate w.r.t. ECI, body axes [rad/s] (the state's; what gyros sense in 6DOF)
+    navigation_error: NavigationError  # the sensors slot's navigated state minus the truth (zero: ideal sensors)
     discrete: dict = eqx.field(default_factory=dict)  # held discrete states of the sampled models: slot -> state
     # (names "discrete.<slot>.<key>", e.g. "discrete.sensors.dtheta"); empty without sampled models
 
@@ -197,7 +200,7 @@ def _flight_software(t, y: State, models: Models, truth: Navigation, due=None, k
             d = discrete[slot] = {**d, "state": new}
         return model.output(d["state"], *inputs)
 
-    nav = run("sensors", truth)
+    nav = run("sensors", truth, models.earth)
     cmd = run("guidance", nav)
     ctl = run("control", cmd, nav)
     return nav, cmd, ctl, discrete
@@ -264,6 +267,7 @@ def evaluate(t, y: State, models: Models):
         acceleration=specific_force,
         specific_force_body=force_body / y.m,
         body_rate=y.w,
+        navigation_error=navigation_error(nav, y.r, y.v, q_att),
         discrete={slot: d["state"] for slot, d in y.discrete.items()},
     )
     flat = flatten_outputs(out)

@@ -7,6 +7,7 @@ from ._base import (
     ControlOut as ControlOut,
     GuidanceCommand as GuidanceCommand,
     Navigation as Navigation,
+    NavigationError as NavigationError,
 )
 from .control import DiscretePIRate as DiscretePIRate, NullControl as NullControl
 from .guidance import (
@@ -22,5 +23,6 @@ from .guidance import (
     launch_frame as launch_frame,
 )
 from .imu import IMU as IMU
+from .navigation import StrapdownIMU as StrapdownIMU
 from .peg import AscentGuidance as AscentGuidance
 from .sensors import NullSensors as NullSensors

@@ -5,6 +5,8 @@ import abc
 import equinox as eqx
 import jax.numpy as jnp
 
+from .._math.quaternion import quat_conjugate, quat_multiply, safe_norm
+
 
 class Navigation(eqx.Module):
     """Vehicle state as known to the flight software (the truth, for ideal sensors)."""
@@ -49,10 +51,35 @@ class ControlOut(eqx.Module):
     moment_body: jnp.ndarray  # control moment [N m], body axes, (3,)
 
 
+class NavigationError(eqx.Module):
+    """Navigated minus true state (the output segment ``navigation_error``; zero for ideal sensors)."""
+
+    position: jnp.ndarray  # r_nav - r_true [m], ECI, (3,)
+    velocity: jnp.ndarray  # v_nav - v_true [m/s], ECI, (3,)
+    attitude: jnp.ndarray  # 2 vec(q_true* q_nav) [rad], body axes, (3,): the small rotation from the true to the
+    # navigated body axes (sign of the scalar part taken >= 0)
+    position_norm: jnp.ndarray  # |position| [m]
+    velocity_norm: jnp.ndarray  # |velocity| [m/s]
+    attitude_angle: jnp.ndarray  # angle of the rotation from the true to the navigated attitude [rad], in [0, pi]
+
+
+def navigation_error(nav: Navigation, r_true, v_true, q_true) -> NavigationError:
+    """:class:`NavigationError` of the navigated state ``nav`` against the true ECI position ``r_true`` [m],
+    velocity ``v_true`` [m/s] and acting attitude ``q_true`` (q_eci_body). Reference: Titterton & Weston,
+    *Strapdown Inertial Navigation Technology*, 2nd ed., section 12.2 (attitude error as a small rotation)."""
+    dr, dv = nav.r_eci - r_true, nav.v_eci - v_true
+    dq = quat_multiply(quat_conjugate(q_true), nav.q_eci_body)
+    dq = jnp.where(dq[0] < 0, -dq, dq)
+    vec = dq[1:]
+    return NavigationError(dr, dv, 2.0 * vec, safe_norm(dr), safe_norm(dv),
+                           2.0 * jnp.arctan2(safe_norm(vec), dq[0]))
+
+
 class AbstractSensors(eqx.Module):
     @abc.abstractmethod
-    def __call__(self, truth: Navigation) -> Navigation:
-        """Measured / navigated state from the true state."""
+    def __call__(self, truth: Navigation, earth=None) -> Navigation:
+        """Measured / navigated state from the true state; ``earth``: the Earth model (shape and rotation, which
+        the flight software knows), for the geodetic quantities of a navigated position."""
 
 
 class AbstractGuidance(eqx.Module):

@@ -115,7 +115,7 @@ class IMU(AbstractSampled, AbstractSensors):
         return {"dtheta": z, "dv": z, "theta_prev": z, "v_prev": z, "gyro_gm": z, "accel_gm": z,
                 "gyro_rem": z, "accel_rem": z}
 
-    def update(self, d, k, t, truth, *, key):
+    def update(self, d, k, t, truth, earth=None, *, key):
         n = jax.random.normal(key, (4, 3))
         theta, vel = truth.integrals["body_rate"], truth.integrals["specific_force_body"]
         T = self.period
@@ -131,5 +131,5 @@ class IMU(AbstractSampled, AbstractSensors):
                                               n[3]),
                 "gyro_rem": gyro_rem, "accel_rem": accel_rem}
 
-    def output(self, d, truth):
+    def output(self, d, truth, earth=None):
         return truth

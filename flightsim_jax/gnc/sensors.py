@@ -9,5 +9,5 @@ from ._base import AbstractSensors
 class NullSensors(AbstractSensors):
     """Unity transfer: ideal navigation (the flight software sees the true state)."""
 
-    def __call__(self, truth):
+    def __call__(self, truth, earth=None):
         return truth

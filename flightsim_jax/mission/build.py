@@ -332,6 +332,7 @@ def build_mission(spec: MissionSpec) -> Program:
     tables = _shared_tables(spec)
     launch_frame = _launch_frame(spec, events)
     selection = _model_selection(events, tables, launch_frame)
+    _check_requirements(events, selection)
     table, mask, from_event, models0 = _data_region(events, selection)
     t0 = float(spec.initial.get("t0", 0.0))
     models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0,
@@ -547,6 +548,19 @@ def _sampled_slots(spec, events, sel: _Selection, table):
         raise deck_error("solver.t_max", f"{span:g} s of flight at the shortest sample period {min_period:g} s is "
                          f"{budget} sample intervals (at most {MAX_INTERVALS}); shorten t_max or lengthen the period")
     return tuple(slots), budget
+
+
+def _check_requirements(events, sel: _Selection):
+    """A model that declares ``requires_rotational`` (the rotational models it works with, e.g. strapdown
+    navigation: 6DOF) is refused, at the event that selects it, when the rotational model (a fixed slot) is another."""
+    rotational = sel.candidates["rotational"][0]
+    for k, chosen in enumerate(sel.selects):
+        for slot, name in chosen.items():
+            need = getattr(MODELS[slot][name], "requires_rotational", None)
+            if need is not None and rotational not in need:
+                raise deck_error(f"events[{k}] ({events[k].name}).{slot}.model", f"{name!r} needs the rotational "
+                                 f"model {' or '.join(repr(n) for n in need)} (in force: {rotational!r}; in 3DOF the "
+                                 "acting attitude is the command and the gyros sense no rotation)")
 
 
 MAX_INTERVALS = 10_000_000

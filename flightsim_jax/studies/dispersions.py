@@ -18,7 +18,9 @@ correlated-perturbation model of Earth-GRAM).
 Sampling (:func:`draw`): sample ``i`` of a study with root ``seed`` draws from ``fold_in(PRNGKey(seed), i)``, and
 each dispersion from ``fold_in(that, h)`` with ``h`` a stable hash (SHA-256) of its path(s) — not its position in
 the list — so a sample is reproducible alone, in any chunk, on any device count, and adding or removing a
-dispersion changes no other's draws. Truncated normals are drawn by inverse-CDF sampling
+dispersion changes no other's draws. The trajectory's own key (``Program.key``, the sensors' noise, DESIGN 8) is
+``fold_in(fold_in(PRNGKey(seed), i), TRAJECTORY_KEY)`` (:func:`sample_key`): another branch of the same sample key,
+so each sample flies its own noise realisation, reproducible the same ways, and independent of the dispersions. Truncated normals are drawn by inverse-CDF sampling
 (``jax.random.truncated_normal``): exact, never clipped, no rejection loop to run out.
 
 In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
@@ -443,8 +445,33 @@ def prepare(spec, dispersions=None, program=None) -> DispersionSet:
             extra.append(d.factor(deck_value(spec, f"tables.{parts[1]}.breakpoints")))
         else:
             extra.append(np.zeros(0))
+    for i, d in enumerate(dispersions):
+        if path_hash(d.paths) == TRAJECTORY_KEY:  # a 1 in 2^32 collision with the trajectory key's branch
+            raise deck_error(f"dispersions[{i}].path", f"{list(d.paths)} hash to the trajectory key's branch; "
+                             "rename or reorder the paths")
     return DispersionSet(dispersions, tuple(paths), tuple(slices), tuple(path_hash(d.paths) for d in dispersions),
                          nominal, tuple(extra), resolution)
+
+
+TRAJECTORY_KEY = path_hash(("program.key",))
+"""The branch of a sample's key that its trajectory's key (``Program.key``) is folded from: the hash of a name no
+deck path can take (deck paths start ``events.``, ``initial.`` or ``tables.``)."""
+
+
+def sample_key(seed, index) -> jax.Array:
+    """``Program.key`` of sample ``index`` of the study with root ``seed`` (raw uint32 key data, (2,)):
+    ``fold_in(fold_in(PRNGKey(seed), index), TRAJECTORY_KEY)``. Traceable."""
+    return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), index), jnp.uint32(TRAJECTORY_KEY))
+
+
+@eqx.filter_jit
+def _keys(seed, indices):
+    return jax.lax.map(lambda i: sample_key(seed, i), indices)
+
+
+def draw_keys(seed, indices) -> jax.Array:
+    """The trajectory keys of samples ``indices`` (int array): ``(n, 2)`` uint32, one :func:`sample_key` each."""
+    return _keys(jnp.asarray(seed, dtype=jnp.int64), jnp.asarray(indices, dtype=jnp.int64))
 
 
 def sample_values(dset: DispersionSet, seed, index) -> tuple:

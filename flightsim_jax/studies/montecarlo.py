@@ -2,7 +2,9 @@
 Parquet dataset.
 
 Each chunk is one compiled, ``vmap``ped :func:`~flightsim_jax.executive.trajectory.run_mission` over
-``resolution.apply(program, values)`` (the deck's values at the dispersed paths; :mod:`.dispersions`), its batch
+``resolution.apply(program, values)`` (the deck's values at the dispersed paths; :mod:`.dispersions`) with the
+sample's own trajectory key (``Program.key = dispersions.sample_key(seed, i)``: each sample its own sensor noise,
+the same alone or in any chunk), its batch
 axis sharded over the local devices (``jax.sharding.NamedSharding`` on a one-axis ``Mesh``). The chunk is
 written as ``chunks/chunk-NNNNN.parquet`` (temporary file, then ``os.replace``: a chunk file exists whole or not
 at all), then ``manifest.json`` (deck hash, seed, N, B, versions, chunks done; written the same way). A rerun
@@ -36,6 +38,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -45,7 +48,7 @@ from .._math.orbits import orbital_elements
 from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
 from ..mission.spec import MissionSpec
-from .dispersions import DispersionSet, draw, prepare
+from .dispersions import DispersionSet, draw, draw_keys, prepare
 
 FORMAT = 1
 END_OF_FLIGHT = """The end of flight, one definition for the Monte Carlo's ``final.*``, LinCov's ``final.*``
@@ -173,30 +176,36 @@ class ChunkRunner:
         program, resolution = self.program, self.dset.resolution
         mu = program.models.gravity.mu()
 
-        def one(values):
-            result = run_mission(resolution.apply(program, values))
+        def one(values, key):  # each sample its own trajectory key (its sensors' noise): dispersions.sample_key
+            result = run_mission(eqx.tree_at(lambda p: p.key, resolution.apply(program, values), key))
             end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
             return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
 
-        def local(values):  # this device's samples, `lanes` at a time
-            blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]), values)
-            out = jax.lax.map(jax.vmap(one), blocks)
+        def local(values, keys):  # this device's samples, `lanes` at a time
+            blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]),
+                                  (values, keys))
+            out = jax.lax.map(lambda b: jax.vmap(one)(*b), blocks)
             return jax.tree.map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), out)
 
-        sharded = jax.shard_map(local, mesh=mesh, in_specs=spec_b, out_specs=spec_b, check_vma=False)
-        self._fn = jax.jit(sharded, in_shardings=self.sharding, out_shardings=self.sharding)
+        sharded = jax.shard_map(local, mesh=mesh, in_specs=(spec_b, spec_b), out_specs=spec_b, check_vma=False)
+        self._fn = jax.jit(sharded, in_shardings=(self.sharding, self.sharding), out_shardings=self.sharding)
         self._compiled = None
         self.compile_s = None
 
     def values(self, seed, indices):
         return jax.device_get(draw(self.dset, seed, indices))
 
+    def keys(self, seed, indices):
+        """The trajectory keys (``Program.key``) of samples ``indices``: :func:`~.dispersions.sample_key` each."""
+        return jax.device_get(draw_keys(seed, indices))
+
     def compile(self):
         if self._compiled is None:
             t = time.perf_counter()
-            example = jax.device_put(self.values(0, np.zeros(self.chunk, np.int64)), self.sharding)
+            zeros = np.zeros(self.chunk, np.int64)
+            example = jax.device_put((self.values(0, zeros), self.keys(0, zeros)), self.sharding)
             with cacheable():
-                self._compiled = self._fn.lower(example).compile()
+                self._compiled = self._fn.lower(*example).compile()
             self.compile_s = time.perf_counter() - t
         return self._compiled
 
@@ -209,7 +218,8 @@ class ChunkRunner:
             raise ValueError(f"a chunk flies 1 ... {self.chunk} samples, got {n}")
         padded = np.concatenate([indices, np.full(self.chunk - n, indices[-1])])
         values = self.values(seed, padded)
-        out = jax.device_get(self.compile()(jax.device_put(values, self.sharding)))
+        keys = self.keys(seed, padded)
+        out = jax.device_get(self.compile()(*jax.device_put((values, keys), self.sharding)))
         return jax.tree.map(lambda a: np.asarray(a)[:n], (values, *out))
 
 
@@ -524,6 +534,7 @@ def rerun_sample(directory, sample: int, *, history: bool = True):
     program, flown = None, None
     if history:
         program = runner.dset.resolution.apply(build_mission(spec), [jnp.asarray(v[0]) for v in values])
+        program = eqx.tree_at(lambda p: p.key, program, jnp.asarray(runner.keys(manifest["seed"], [sample])[0]))
         flown = jax.block_until_ready(run_mission(program))
     return row, program, flown
 
