@@ -370,3 +370,41 @@ def test_dask_worker_killed_mid_chunk(tmp_path, spec, study, cache, monkeypatch)
     print(f"killed worker {killed.get('pid')} with chunks {killed.get('chunks')} written")
     assert "pid" in killed and len(killed["chunks"]) < 3
     assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
+
+
+def test_each_sample_flies_its_own_sensor_noise(tmp_path, cache):
+    """A study of a deck with a noisy IMU in a closed loop (tests/data/strapdown.toml: the strapdown navigator's
+    gyro-measured body rate fed to a digital PI rate loop, so gyro noise turns the thrust): each sample's
+    trajectory key is ``dispersions.sample_key(seed, i)``, so the two samples fly different noise realisations
+    (different rows), and re-flying a sample alone reproduces its row exactly."""
+    from dataclasses import replace
+
+    from flightsim_jax.mission.spec import SlotInput
+    from flightsim_jax.studies.dispersions import sample_key
+
+    base = load_deck(ROOT / "tests" / "data" / "strapdown.toml")
+    start, end = base.events
+    sensors = start.inputs["sensors"]
+    inputs = {**start.inputs, "sensors": SlotInput(sensors.model, {**sensors.params, "gyro_arw": [1e-3, 1e-3, 1e-3]}),
+              "control": SlotInput("pi_rate_discrete", {"period": 1 / 32, "kp": 5e4, "ki": 0.0,
+                                                        "rate_cmd": [0.0, 0.017453292519943295, 0.0]})}
+    spec = replace(base, events=(replace(start, inputs=inputs),
+                                 replace(end, criteria=(replace(end.criteria[0], target=1.0),))),
+                   solver=replace(base.solver, t_max=1.5))
+    out = tmp_path / "noise"
+    M.run_study(spec, out, samples=2, chunk=2, seed=SEED, lanes=2, progress=False, cache=cache)
+    df = M.load_dataset(out)
+    assert (df["status"] == 0).all()
+    a, b = (df[df["sample"] == i].iloc[0] for i in (0, 1))
+    moved = [c for c in ("final.latitude", "final.longitude", "final.altitude", "final.inertial_speed")
+             if a[c] != b[c]]
+    print(f"sample 0 vs 1: latitude {a['final.latitude'] - b['final.latitude']:.3e} rad, altitude "
+          f"{a['final.altitude'] - b['final.altitude']:.3e} m")
+    assert moved == ["final.latitude", "final.longitude", "final.altitude", "final.inertial_speed"]
+    assert abs(a["final.altitude"] - b["final.altitude"]) > 1e-4  # gyro noise of 1e-3 rad/sqrt(s) over 1 s
+    for i in (0, 1):
+        row, program, _ = M.rerun_sample(out, i, history=False)
+        assert M.equal_rows(row, M.stored_row(out, i)) == []
+    np.testing.assert_array_equal(np.asarray(M.chunk_runner(spec, 2, lanes=2).keys(SEED, [1])[0]),
+                                  np.asarray(sample_key(SEED, 1)))
+    assert not np.array_equal(np.asarray(sample_key(SEED, 0)), np.asarray(sample_key(SEED, 1)))

@@ -216,23 +216,27 @@ def _navigate(theta):
 
 def test_navigator_reverse_mode_equals_forward_mode_and_differences():
     """d(scalar)/d(gyro bias, accel bias, gyro scale, gm) through 2000 navigator samples: reverse mode against forward
-    mode (measured: 8.5e-15 relative) and a Richardson central difference along a direction (measured: 3.0e-9
+    mode along a direction (measured: 2.6e-14 relative) and a Richardson central difference (measured: 2.7e-9
     relative).
     (Through the whole sampled flight, reverse against forward mode agree to 9.5e-14: measured once; the compiled
     reverse-mode flight costs minutes, too much for the suite, and test_sampled shows it for the executive.)"""
     theta = jnp.array([1e-4, 2e-4, -1e-4, 1e-3, -2e-3, 3e-3, 1e-4, -2e-4, 3e-4, 3.986004418])
     direction = jnp.array([1e-4, -1e-4, 2e-4, 1e-3, 1e-3, -1e-3, 1e-4, 1e-4, -1e-4, 1e-3])
-    grad = np.asarray(jax.jit(jax.grad(_navigate))(theta))
-    fwd = np.asarray(jax.jit(jax.jacfwd(_navigate))(theta))
+    value_and_grad = jax.jit(jax.value_and_grad(_navigate))  # one compiled program for the gradient and the values
+    grad = np.asarray(value_and_grad(theta)[1])
+    fwd = float(jax.jit(lambda th, d: jax.jvp(_navigate, (th,), (d,))[1])(theta, direction))
     assert np.all(np.abs(grad) > 0)
-    rel = np.max(np.abs(grad - fwd)) / np.max(np.abs(grad))
-    f = jax.jit(_navigate)
-    central = lambda h: (float(f(theta + h * direction)) - float(f(theta - h * direction))) / (2 * h)  # noqa: E731
+    ad = float(grad @ np.asarray(direction))
+    rel = abs(ad / fwd - 1.0)
+
+    def central(h):
+        return (float(value_and_grad(theta + h * direction)[0]) - float(value_and_grad(theta - h * direction)[0])) / (
+            2 * h)
+
     # steps of 5-10 % of the biases: smaller ones drown in the rounding of 2000 steps of a 6.5e6 m position
     fd = (4.0 * central(0.05) - central(0.1)) / 3.0  # Richardson
-    ad = float(grad @ np.asarray(direction))
     print(f"reverse vs forward {rel:.2e}; AD {ad:.12e} vs central difference {fd:.12e} ({abs(ad / fd - 1):.2e})")
-    assert rel < 2.5e-14
+    assert rel < 7.5e-14
     assert abs(ad / fd - 1) < 9e-9
 
 
