@@ -350,6 +350,15 @@ REGISTRY = [
                    accel_quantum=a([0.07, 0.07, 0.07])),  # quanta coarse enough that the finite differences stay
           # between rounding steps (a zero quantum, perturbed, would switch quantisation on)
           _sampled_call, (NAV_IMU,)),
+    Entry("sensors-imu-strapdown",
+          fgnc.StrapdownIMU(period=a(0.01), gyro_bias=a([1e-4, -2e-4, 5e-5]), gyro_scale=a([1e-3, -5e-4, 2e-4]),
+                            gyro_arw=a([1e-4, 2e-4, 3e-4]), accel_bias=a([1e-2, -2e-2, 3e-2]),
+                            accel_vrw=a([1e-3, 2e-3, 1e-3]), gyro_quantum=a([7e-3, 7e-3, 7e-3]),
+                            accel_quantum=a([0.07, 0.07, 0.07]), nav_j2=a(1.08e-3),  # quanta as the IMU's
+                            align_position_error=a([10.0, -5.0, 3.0]), align_velocity_error=a([0.1, 0.2, -0.1]),
+                            align_attitude_error=a([1e-3, -2e-3, 5e-4])),
+          # from an aligned discrete state (the perturbed initial one: "aligned" 0.01 > 0), the Earth as input
+          _sampled_call, (NAV_IMU, EllipsoidalEarth())),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),
     Entry("translational-newton", NewtonECI(), _translational_call, TRANSLATIONAL_X),
