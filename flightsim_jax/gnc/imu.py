@@ -21,7 +21,7 @@ Sample 0 at the trajectory's start has no earlier sample: its true increment is 
 increment spans the time since the last sample; its errors are scaled with ``T`` all the same.
 
 The sensors slot's output is the navigation state; this model measures and does not navigate: it passes the true
-state through (a strapdown navigation model reading the increments is the next step of issue 10). The
+state through (:class:`~flightsim_jax.gnc.navigation.StrapdownIMU` measures the same way and navigates). The
 increments are outputs: ``discrete.sensors.dtheta`` [rad] and ``discrete.sensors.dv`` [m/s], body axes, held
 between samples.
 """
