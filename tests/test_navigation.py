@@ -7,13 +7,13 @@ aerodynamics, no control moment, so the body rate stays exactly constant and the
 aligned to the truth at t = 0. Every grid point (1/4 s) is a sample instant, where the navigated state is the
 navigator's own (no propagation between samples).
 
-Shown: with an ideal IMU the navigation equals the truth (the attitude to the integration tolerance, velocity and
-position to the navigator's second-order truncation, which halves the error... quarters it when the rate doubles);
-a constant gyro bias gives the attitude error of the analytic composition ``exp(-w t) ⊗ exp((w + b) t)``, which is
-``|b| t`` to 0.1 %; a constant accelerometer bias the position error of its analytic double integral, ``½ |b| t²``
-to 0.5 %; vmap equals a loop; reverse-mode derivatives of the navigator over 2000 samples equal forward mode and
-central differences; bad input refused with the deck field named before any compile. All runs of the flight share
-two compiled programs (one unbatched, one batched).
+Shown: with an ideal IMU the navigation equals the truth (the attitude to the integration tolerance; velocity and
+position to the navigator's truncation, second order: doubling the rate quarters it); a constant gyro bias gives
+the attitude error of the analytic composition ``exp(-w t) ⊗ exp((w + b) t)``, whose angle is ``|b| t`` to 0.07 %;
+a constant accelerometer bias the position error of its analytic double integral, ``½ |b| t²`` to 0.03 %; vmap
+equals a loop; reverse-mode derivatives of the navigator over 2000 samples equal forward mode and central
+differences; bad input refused with the deck field named before any compile. All runs of the flight share two
+compiled programs (one unbatched, one batched).
 """
 
 import dataclasses
@@ -161,21 +161,21 @@ def test_accelerometer_bias_grows_the_position_error_as_half_b_t2(program, fligh
 
 
 def test_vmap_equals_a_loop(program, flights):
-    """The gyro-bias and accelerometer-bias flights as one batch equal the same flights run one by one."""
+    """The gyro-bias and accelerometer-bias flights as one batch (without the output grid, which does not change the
+    flight: a smaller program to compile) equal the same flights run one by one: final state, the navigator's
+    discrete state, steps per phase."""
     names = ("gyro_bias", "accel_bias")
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *[_with_sensors(program, gyro_bias=CASES[n].get(
+    bare = dataclasses.replace(program, grid=jnp.zeros(0))
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *[_with_sensors(bare, gyro_bias=CASES[n].get(
         "gyro_bias", np.zeros(3)), accel_bias=CASES[n].get("accel_bias", np.zeros(3))) for n in names])
     out = jax.device_get(jax.vmap(run_mission)(batch))
     for i, n in enumerate(names):
         one = flights[n]
         for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[i], out.y_final)), jax.tree.leaves(one.y_final)):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
-        for key in one.history:
-            # atol: the position error is a difference of ECI positions of 6.4e6 m (unit in the last place 9.3e-10 m)
-            np.testing.assert_allclose(np.asarray(out.history[key])[i], one.history[key], rtol=0, atol=1e-9)
         np.testing.assert_array_equal(np.asarray(out.log.steps)[i], one.log.steps)
-    assert not np.allclose(out.y_final.discrete["sensors"]["state"]["q"][0],
-                           out.y_final.discrete["sensors"]["state"]["q"][1], rtol=0, atol=1e-9)
+    nav_q = out.y_final.discrete["sensors"]["state"]["q"]
+    assert not np.allclose(nav_q[0], nav_q[1], rtol=0, atol=1e-9)  # the members differ
 
 
 # --- derivatives of the navigator over many samples ------------------------------------------------------------
@@ -222,16 +222,20 @@ def test_navigator_reverse_mode_equals_forward_mode_and_differences():
     reverse-mode flight costs minutes, too much for the suite, and test_sampled shows it for the executive.)"""
     theta = jnp.array([1e-4, 2e-4, -1e-4, 1e-3, -2e-3, 3e-3, 1e-4, -2e-4, 3e-4, 3.986004418])
     direction = jnp.array([1e-4, -1e-4, 2e-4, 1e-3, 1e-3, -1e-3, 1e-4, 1e-4, -1e-4, 1e-3])
-    value_and_grad = jax.jit(jax.value_and_grad(_navigate))  # one compiled program for the gradient and the values
-    grad = np.asarray(value_and_grad(theta)[1])
-    fwd = float(jax.jit(lambda th, d: jax.jvp(_navigate, (th,), (d,))[1])(theta, direction))
+    @jax.jit
+    def derivatives(th, d):  # one compiled program: the value, reverse mode, forward mode along d
+        value, grad = jax.value_and_grad(_navigate)(th)
+        return value, grad, jax.jvp(_navigate, (th,), (d,))[1]
+
+    _, grad, fwd = derivatives(theta, direction)
+    grad, fwd = np.asarray(grad), float(fwd)
     assert np.all(np.abs(grad) > 0)
     ad = float(grad @ np.asarray(direction))
     rel = abs(ad / fwd - 1.0)
 
     def central(h):
-        return (float(value_and_grad(theta + h * direction)[0]) - float(value_and_grad(theta - h * direction)[0])) / (
-            2 * h)
+        return (float(derivatives(theta + h * direction, direction)[0])
+                - float(derivatives(theta - h * direction, direction)[0])) / (2 * h)
 
     # steps of 5-10 % of the biases: smaller ones drown in the rounding of 2000 steps of a 6.5e6 m position
     fd = (4.0 * central(0.05) - central(0.1)) / 3.0  # Richardson
