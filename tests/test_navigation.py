@@ -285,3 +285,18 @@ def test_strapdown_navigation_in_3dof_refused(nothing_compiles):
     with pytest.raises(InputError, match=r"events\[0\] \(start\)\.sensors\.model: 'imu_strapdown' needs the "
                                          r"rotational model '6dof' \(in force: '3dof'"):
         build_mission(dataclasses.replace(spec, events=tuple(ev)))
+
+
+def test_navigation_errors_are_criteria_quantities(nothing_compiles):
+    """The navigation errors are quantities an event may test (checked against what the models provide before any
+    compile); an unknown one is refused with the criterion named."""
+    spec = load_deck(DECK)
+    start, end = spec.events
+    crit = dataclasses.replace(end.criteria[0], quantity="navigation_error.position_norm", target=0.05, scale=0.01)
+    ok = dataclasses.replace(spec, events=(start, dataclasses.replace(end, criteria=(end.criteria[0], crit))))
+    assert build_mission(ok).layout.criterion_quantity == ("time", "navigation_error.position_norm")
+    bad = dataclasses.replace(crit, quantity="navigation_error.position_nrm")
+    with pytest.raises(InputError, match=r"events\[1\] \(end\)\.criteria\[1\]\.quantity: unknown quantity "
+                                         r"'navigation_error\.position_nrm'; did you mean 'navigation_error\.position_norm'"):
+        build_mission(dataclasses.replace(spec, events=(start, dataclasses.replace(end, criteria=(end.criteria[0],
+                                                                                                    bad)))))
