@@ -297,6 +297,7 @@ def test_navigation_errors_are_criteria_quantities(nothing_compiles):
     assert build_mission(ok).layout.criterion_quantity == ("time", "navigation_error.position_norm")
     bad = dataclasses.replace(crit, quantity="navigation_error.position_nrm")
     with pytest.raises(InputError, match=r"events\[1\] \(end\)\.criteria\[1\]\.quantity: unknown quantity "
-                                         r"'navigation_error\.position_nrm'; did you mean 'navigation_error\.position_norm'"):
+                                         r"'navigation_error\.position_nrm'; did you mean "
+                                         r"'navigation_error\.position_norm'"):
         build_mission(dataclasses.replace(spec, events=(start, dataclasses.replace(end, criteria=(end.criteria[0],
                                                                                                     bad)))))

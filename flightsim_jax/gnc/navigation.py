@@ -32,17 +32,19 @@ sections 11.2-11.3.
 Alignment: at its first sample (the first event, where a sampled model is selected) the navigator takes the true
 state plus the deck's initial errors ``align_position_error`` (ECI [m]), ``align_velocity_error`` (ECI [m/s]) and
 ``align_attitude_error`` (a rotation vector in body axes [rad]: ``q_nav = q_true ⊗ exp(align_attitude_error)``).
-Before that sample (at the first event's t⁺) its output is the truth (with the flight software's gravity). Later events that set its parameters change
-the IMU's errors and restart its clock; the navigation carries on from its held state.
+Before that sample (at the first event's t⁺) its output is the truth (with the flight software's gravity). Later
+events that set its parameters change the IMU's errors and restart its clock; the navigation carries on from its
+held state.
 
 The navigated Navigation between samples: the state of the last sample ``t_k`` propagated to ``t`` with the last
 interval's mean measured body rate ``w_k = Δθ / dt`` [rad/s] and specific force ``f_k = Δv / dt`` [m/s^2] (held,
 as the flight software's extrapolation to the time it is read: ``q = q_k ⊗ exp(w_k h)``, ``a = C(q_k) f_k +
 g(r_k)``, ``v = v_k + a h``, ``r = r_k + v_k h + ½ a h²``, ``h = t - t_k``; at a sample instant ``h = 0``: the
 navigator's own state), so that a quantity read between samples is not stale by ``v h``; the body rate is
-``w_k`` (the truth's at alignment, with ``f_k = 0`` until the first interval is measured); geodetic position, the NED frame and the
-Earth-relative velocity from the navigated position and velocity on the Earth model (its shape and rotation are
-the flight software's too); gravity and ``mu`` the flight software's; time, mass and the integrals the truth's.
+``w_k`` (the truth's at alignment, with ``f_k = 0`` until the first interval is measured); geodetic position, the
+NED frame and the Earth-relative velocity from the navigated position and velocity on the Earth model (its shape
+and rotation are the flight software's too); gravity and ``mu`` the flight software's; time, mass and the
+integrals the truth's.
 Navigation errors (navigated minus true) are the outputs ``navigation_error.*``
 (:class:`~flightsim_jax.gnc._base.NavigationError`).
 """

@@ -20,8 +20,9 @@ each dispersion from ``fold_in(that, h)`` with ``h`` a stable hash (SHA-256) of 
 the list — so a sample is reproducible alone, in any chunk, on any device count, and adding or removing a
 dispersion changes no other's draws. The trajectory's own key (``Program.key``, the sensors' noise, DESIGN 8) is
 ``fold_in(fold_in(PRNGKey(seed), i), TRAJECTORY_KEY)`` (:func:`sample_key`): another branch of the same sample key,
-so each sample flies its own noise realisation, reproducible the same ways, and independent of the dispersions. Truncated normals are drawn by inverse-CDF sampling
-(``jax.random.truncated_normal``): exact, never clipped, no rejection loop to run out.
+so each sample flies its own noise realisation, reproducible the same ways, and independent of the dispersions.
+Truncated normals are drawn by inverse-CDF sampling (``jax.random.truncated_normal``): exact, never clipped, no
+rejection loop to run out.
 
 In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
 
