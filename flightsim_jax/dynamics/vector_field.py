@@ -223,7 +223,7 @@ def evaluate(t, y: State, models: Models):
     nav, cmd, ctl, _ = _flight_software(t, y, models, env.truth)
     q_att = models.rotational.attitude(y.q, ctl.q_eci_body)
     # 6. propulsion
-    prop = models.propulsion(t, ctl.throttle, atm.pressure, mass_props.propellant)
+    prop = models.propulsion(t, ctl.throttle, atm.pressure, mass_props.propellant, ctl.gimbal, mass_props.cg)
     # 7. aerodynamics, on the velocity relative to the (rotating, windy) air
     v_air_eci = v_rel_eci - eci_from_ecef(earth, t, c_ned_ecef.T @ wind_ned)
     w_air_body = y.w - rotate_inverse(q_att, w_earth)

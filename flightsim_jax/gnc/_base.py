@@ -47,6 +47,8 @@ class ControlOut(eqx.Module):
     q_eci_body: jnp.ndarray  # attitude commanded to the rotational model (3DOF follows it), (4,)
     throttle: jnp.ndarray  # engine throttle [-]
     moment_body: jnp.ndarray  # control moment [N m], body axes, (3,)
+    gimbal: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(2))  # nozzle deflections (pitch, yaw) [rad]
+    # (the TVC actuators' positions, read by a gimballed engine; zero without TVC)
 
 
 class AbstractSensors(eqx.Module):

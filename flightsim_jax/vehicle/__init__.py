@@ -18,7 +18,9 @@ from .aerodynamics import (
 from .mass import NullMass as NullMass, RigidMass as RigidMass, StagedMass as StagedMass, VariableMass as VariableMass
 from .propulsion import (
     G0 as G0,
+    GimballedRocketEngine as GimballedRocketEngine,
     NullPropulsion as NullPropulsion,
     RocketEngine as RocketEngine,
     TabulatedRocketEngine as TabulatedRocketEngine,
+    gimbal_direction as gimbal_direction,
 )

@@ -12,6 +12,8 @@ class MassProperties(eqx.Module):
     mass: jnp.ndarray  # [kg]
     inertia: jnp.ndarray  # inertia tensor about the CG, body axes [kg m^2], (3, 3)
     propellant: jnp.ndarray  # propellant remaining in the burning stage [kg]
+    cg: jnp.ndarray = eqx.field(default_factory=lambda: jnp.zeros(3))  # centre of mass [m], body axes from the
+    # body reference point (the point engine positions are measured from), (3,)
 
 
 class PropulsionOut(eqx.Module):
@@ -64,9 +66,11 @@ class AbstractPropulsion(eqx.Module):
     """Engines: thrust force, moment and mass flow."""
 
     @abc.abstractmethod
-    def __call__(self, t, throttle, ambient_pressure, propellant) -> PropulsionOut:
+    def __call__(self, t, throttle, ambient_pressure, propellant, gimbal=None, cg=None) -> PropulsionOut:
         """At time ``t`` [s], commanded ``throttle`` [-], ambient pressure [Pa] and propellant
-        remaining [kg] (no thrust once it is spent)."""
+        remaining [kg] (no thrust once it is spent); ``gimbal``: nozzle deflections ``(pitch, yaw)`` [rad]
+        (``ControlOut.gimbal``), ``cg``: the centre of mass [m], body axes (``MassProperties.cg``), for engines
+        whose force or moment depends on them (``None``: zero)."""
 
 
 class AbstractAerodynamics(eqx.Module):
