@@ -86,6 +86,7 @@ from flightsim_jax.vehicle import (
     G0,
     BodyCoefficients,
     ConstantDrag,
+    GimballedRocketEngine,
     MachTableDrag,
     NullAerodynamics,
     NullMass,
@@ -165,6 +166,13 @@ def _propulsion_call(p, x):
 PROPULSION_X = {"t": a(35.0), "throttle": a(0.8), "p_amb": a(4e4), "propellant": a(5e3)}
 
 
+def _gimballed_call(p, x):
+    return p(x["t"], x["throttle"], x["p_amb"], x["propellant"], x["gimbal"], x["cg"])
+
+
+GIMBALLED_X = {**PROPULSION_X, "gimbal": a([0.04, -0.03]), "cg": a([-3.1, 0.02, -0.01])}
+
+
 def _mass_call(m, x):
     return m(x)
 
@@ -214,6 +222,22 @@ def _sampled_call(model, x):
     d0 = jax.tree.map(lambda v: v + 0.01, model.init_discrete())
     d = model.update(d0, a(3.0), a(0.06), *x, key=jax.random.PRNGKey(3))
     return d, model.output(d, *x)
+
+
+def _sampled_call_at(t_sample):
+    """As :func:`_sampled_call`, the sample at ``t_sample`` [s] (for models whose update depends on its time)."""
+
+    def call(model, x):
+        d0 = jax.tree.map(lambda v: v + 0.01, model.init_discrete())
+        d = model.update(d0, a(3.0), a(t_sample), *x, key=jax.random.PRNGKey(3))
+        return d, model.output(d, *x)
+
+    return call
+
+
+def _nav_at(nav, t):
+    """``nav`` at the time ``t`` [s] (the rest unchanged)."""
+    return eqx.tree_at(lambda n: n.t, nav, a(t))
 
 
 def _translational_call(tr, x):
@@ -292,12 +316,16 @@ REGISTRY = [
           TabulatedRocketEngine(Table1D([0.0, 10.0, 60.0, 120.0], [8e5, 1.1e6, 1.0e6, 6e5], "thrust"), a(290.0),
                                 a(0.5), a(2.0)),
           _propulsion_call, PROPULSION_X),
+    Entry("propulsion-gimballed",
+          GimballedRocketEngine(a(1.2e6), a(311.0), a([-8.0, 0.05, -0.03]), a(0.9), a(0.95)),
+          _gimballed_call, GIMBALLED_X),
     # mass
     Entry("mass-null", NullMass(), _mass_call, a(900.0)),
-    Entry("mass-rigid", RigidMass(a([[120.0, -3.0, 5.0], [-3.0, 340.0, 2.0], [5.0, 2.0, 380.0]]), a(800.0)), _mass_call,
-          a(900.0)),
+    Entry("mass-rigid", RigidMass(a([[120.0, -3.0, 5.0], [-3.0, 340.0, 2.0], [5.0, 2.0, 380.0]]), a(800.0),
+                                  a([-2.0, 0.01, 0.02])), _mass_call, a(900.0)),
     Entry("mass-variable",
-          VariableMass(a(5000.0), a(1200.0), a(np.diag([900.0, 5200.0, 5200.0])), a(np.diag([300.0, 1600.0, 1700.0]))),
+          VariableMass(a(5000.0), a(1200.0), a(np.diag([900.0, 5200.0, 5200.0])), a(np.diag([300.0, 1600.0, 1700.0])),
+                       a([-3.0, 0.01, 0.0]), a([-4.2, 0.0, 0.02])),
           _mass_call, a(3000.0)),
     Entry("mass-staged",
           StagedMass(a([4e3, 1.2e3, 300.0]), a([3e4, 8e3, 1.5e3]), a(150.0), jnp.asarray(1),
@@ -350,6 +378,14 @@ REGISTRY = [
                    accel_quantum=a([0.07, 0.07, 0.07])),  # quanta coarse enough that the finite differences stay
           # between rounding steps (a zero quantum, perturbed, would switch quantisation on)
           _sampled_call, (NAV_IMU,)),
+    Entry("control-tvc-autopilot",  # sampled at 12 s (gains between breakpoints), output 0.06 s later: the pitch
+          # actuator in its lag, the yaw one 13 ms past its rate-limited ramp, toward a command clipped at -0.15 rad
+          fgnc.AttitudeAutopilot(
+              kp=Table1D([0.0, 10.0, 20.0], [[2e4, 0.3, 0.25], [3e4, 0.5, 0.4], [2e4, 0.2, 0.3]], "kp"),
+              kd=Table1D([0.0, 20.0], [[1e4, 0.1, 0.12], [2e4, 0.2, 0.15]], "kd"),
+              ki=Table1D([0.0, 20.0], [[1e3, 0.05, 0.04], [2e3, 0.02, 0.03]], "ki"),
+              period=a(0.02), lag=a(30.0), rate_limit=a(2.0), position_limits=a([-0.15, 0.2])),
+          _sampled_call_at(12.0), (CMD, _nav_at(NAV, 12.06))),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),
     Entry("translational-newton", NewtonECI(), _translational_call, TRANSLATIONAL_X),

@@ -8,7 +8,14 @@ from ._base import (
     GuidanceCommand as GuidanceCommand,
     Navigation as Navigation,
 )
-from .control import DiscretePIRate as DiscretePIRate, NullControl as NullControl
+from .actuators import rate_limited_lag as rate_limited_lag
+from .control import (
+    AttitudeAutopilot as AttitudeAutopilot,
+    DiscretePIRate as DiscretePIRate,
+    NullControl as NullControl,
+    attitude_error as attitude_error,
+    pd_gains_for as pd_gains_for,
+)
 from .guidance import (
     ConstantAttitude as ConstantAttitude,
     LinearTangent as LinearTangent,
