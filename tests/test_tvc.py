@@ -178,6 +178,43 @@ def test_deck_gains_are_the_design():
     np.testing.assert_allclose((abs(pair), -pair.real / abs(pair)), (WN, ZETA), rtol=1e-12)
 
 
+def test_update_schedules_gains_in_time_and_feeds_back_the_rates():
+    """One sample of the autopilot against the hand computation: gains interpolated at the sample's flight time
+    between table breakpoints, ``u = kp e + ki x - kd w`` per channel, the roll channel a moment, the pitch/yaw
+    commands clipped to the position limits, and the actuators' positions then their closed-form response from the
+    previous sample. (Nose-up command 0.01 rad about body y, 0.004 rad about z; body rates (0.01, -0.02, 0.005).)"""
+    from flightsim_jax import Table1D
+    from flightsim_jax._math.quaternion import quat_about_axis
+
+    ap = AttitudeAutopilot(kp=Table1D([0.0, 10.0], [[2e4, 0.2, 0.3], [4e4, 0.6, 0.5]]),
+                           kd=Table1D([0.0, 10.0], [[1e4, 0.1, 0.2], [3e4, 0.3, 0.2]]),
+                           ki=Table1D([0.0, 10.0], [[0.0, 0.05, 0.0], [0.0, 0.15, 0.0]]),
+                           position_limits=jnp.array([-0.01, 0.003]))
+    q_body = jnp.array([1.0, 0.0, 0.0, 0.0])
+    q_cmd = quat_multiply(quat_about_axis(1, 0.01), quat_about_axis(2, 0.004))
+    w = jnp.array([0.01, -0.02, 0.005])
+    nav = type("Nav", (), {"q_eci_body": q_body, "w_body": w, "t": 2.5})
+    cmd = type("Cmd", (), {"q_eci_body": q_cmd, "throttle": 1.0})
+    d0 = {**ap.init_discrete(), "x": jnp.array([0.0, 0.02, 0.0]), "delta": jnp.array([0.001, -0.002]),
+          "delta_cmd": jnp.array([0.002, 0.001]), "t_k": jnp.asarray(2.48)}
+    d = ap.update(d0, 124.0, 2.5, cmd, nav, key=None)
+    out = ap.output(d, cmd, nav)
+    e = np.asarray(d["error"])
+    qc = np.asarray(q_cmd)  # the body is at the identity: the error is 2 vec(q_cmd), close to (0, 0.01, 0.004)
+    np.testing.assert_allclose(e, 2 * qc[1:], rtol=1e-15)
+    np.testing.assert_allclose(e, [0.0, 0.01, 0.004], rtol=0, atol=3e-5)
+    kp, kd, ki = (np.array([np.interp(2.5, [0, 10], col) for col in np.array(v).T]) for v in (
+        [[2e4, 0.2, 0.3], [4e4, 0.6, 0.5]], [[1e4, 0.1, 0.2], [3e4, 0.3, 0.2]], [[0, 0.05, 0], [0, 0.15, 0]]))
+    u = kp * e + ki * np.array([0.0, 0.02, 0.0]) - kd * np.asarray(w)
+    np.testing.assert_allclose(np.asarray(d["u"]), u, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(d["delta_cmd"]), np.clip(u[1:], -0.01, 0.003), rtol=1e-14)
+    assert float(d["delta_cmd"][0]) == 0.003  # the pitch command clipped at the upper limit
+    np.testing.assert_allclose(float(out.moment_body[0]), u[0], rtol=1e-14)  # the roll channel: a moment
+    # the actuators at the sample: 20 ms of their response to the previous command
+    np.testing.assert_allclose(np.asarray(d["delta"]), np.asarray(rate_limited_lag(
+        jnp.array([0.001, -0.002]), jnp.array([0.002, 0.001]), 2.5 - 2.48, 60.0, 0.085)), rtol=1e-15)
+
+
 def _step_metrics(t, theta):
     """Damping from the overshoot, natural frequency from the damped half-period between the first two crossings of
     the commanded value (linear interpolation on the grid)."""
@@ -193,12 +230,12 @@ def _step_metrics(t, theta):
 def test_pitch_loop_shows_the_designed_frequency_and_damping(program, flown):
     """The 6DOF flight's pitch step response (the 3-2-1 pitch w.r.t. the launch-site NED frame, which the vehicle's
     non-rotating frame stays in) shows the designed w_n and zeta within 5 %: measured w_n +0.92 %, zeta -1.04 % (the
-    50 Hz zero-order hold, outside the design, lowers the damping). Asserted at 3x that: 3 %."""
+    50 Hz zero-order hold, outside the design, lowers the damping). Asserted at 3x that: 2.8 % and 3.2 %."""
     assert int(flown.status) == 0
     t, fly = _grid(program, flown)
     theta = np.asarray(flown.history["euler_ned"])[fly][:, 1]
     wn, zeta = _step_metrics(t[fly], theta)
-    assert abs(wn / WN - 1) < 0.03 and abs(zeta / ZETA - 1) < 0.035
+    assert abs(wn / WN - 1) < 0.028 and abs(zeta / ZETA - 1) < 0.032
     assert abs(wn / WN - 1) > 1e-3 or abs(zeta / ZETA - 1) > 1e-3  # not the continuous design's exact values
 
 
