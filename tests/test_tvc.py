@@ -352,7 +352,8 @@ def _deck_with(spec, **params):
     ({"lag": 0.0}, r"control\.lag: must be > 0"),
     ({"kp": {"breakpoints": [0.0, 10.0, 5.0], "values": [[1, 1, 1], [1, 1, 1], [1, 1, 1]]}},
      r"control\.kp\.breakpoints must be strictly increasing"),
-    ({"kd": {"breakpoints": [0.0, 10.0], "values": [[1, 1], [1, 1]]}}, r"control\.kd: must have shape \(n, 3\) \(got \(2, 2\)\)"),
+    ({"kd": {"breakpoints": [0.0, 10.0], "values": [[1, 1], [1, 1]]}},
+     r"control\.kd: must have shape \(n, 3\) \(got \(2, 2\)\)"),
     ({"period": -0.02}, r"control\.period: must be > 0"),
 ])
 def test_bad_autopilot_input_refused_with_the_field_named(spec, nothing_compiles, params, message):
