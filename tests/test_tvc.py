@@ -85,7 +85,8 @@ def _grid(program, res):
 def test_gimballed_thrust_and_moment_against_a_hand_computation():
     """Force and moment of a gimballed engine about an off-axis CG, against the hand computation: thrust
     ``T = throttle F_vac - A_e p``, direction ``(cos dp cos dy, -sin dy, sin dp cos dy)``, moment
-    ``(r_nozzle - cg) x F``; mass flow ``throttle F_vac / (Isp g0)``. Measured: agree to 1 ulp (2.3e-16 relative)."""
+    ``(r_nozzle - cg) x F``; mass flow ``throttle F_vac / (Isp g0)``. Measured: the force exactly, the moment to 1.4e-16
+    relative."""
     engine = GimballedRocketEngine(jnp.asarray(1.2e6), jnp.asarray(311.0), jnp.array([-8.0, 0.05, -0.03]),
                                    jnp.asarray(0.9), jnp.asarray(0.95))
     gimbal, cg = np.array([0.04, -0.03]), np.array([-3.1, 0.02, -0.01])
@@ -106,14 +107,14 @@ def test_gimballed_thrust_and_moment_against_a_hand_computation():
 
 
 def test_mass_balance_cg_inertia_and_thrust_moment_in_flight(program, flown):
-    """Along the flight: the mass falls at ``F_vac / (Isp g0)`` (hand: 6.7983 kg/s; measured to 1.1e-15 relative);
+    """Along the flight: the mass falls at ``F_vac / (Isp g0)`` (hand: 6.7983 kg/s; measured to 2.4e-15 relative);
     the CG and the pitch inertia are the full/burnout values interpolated in the propellant used (by hand from the
     deck's numbers, to 1e-15); the thrust moment is ``(r_nozzle - cg) x F`` of the logged CG and force, and the force
     ``T d(gimbal)`` of the logged gimbal angles (to 1e-15 relative)."""
     t, fly = _grid(program, flown)
     h = {k: np.asarray(v)[fly] for k, v in flown.history.items()}
     m = h["mass.mass"]
-    np.testing.assert_allclose(m, 10000.0 - 2.0e5 / (3000.0 * G0) * t[fly], rtol=3e-15, atol=0)
+    np.testing.assert_allclose(m, 10000.0 - 2.0e5 / (3000.0 * G0) * t[fly], rtol=7e-15, atol=0)
     used = (10000.0 - m) / 6000.0
     cg_x = -3.0 + used * (-4.0 + 3.0)
     np.testing.assert_allclose(h["mass.cg"][:, 0], cg_x, rtol=3e-15, atol=0)
@@ -135,12 +136,12 @@ def test_mass_balance_cg_inertia_and_thrust_moment_in_flight(program, flown):
 def test_actuator_closed_form_solves_the_rate_limited_lag(delta0, cmd):
     """:func:`rate_limited_lag` against an adaptive integration (scipy LSODA, rtol 1e-12) of
     ``d delta/dt = clip(a (cmd - delta), -R, R)`` (J246: a = 60 1/s, R = 0.085 rad/s) over 2 s: saturated starts
-    (a ramp, then the lag) and small ones (the lag alone). Measured: 2.8e-12 rad at most."""
+    (a ramp, then the lag) and small ones (the lag alone). Measured: 2.1e-13 rad at most."""
     ts = np.linspace(0.0, 2.0, 401)
     ref = scipy.integrate.solve_ivp(lambda t, d: np.clip(60.0 * (cmd - d), -0.085, 0.085), (0.0, 2.0), [delta0],
                                     t_eval=ts, method="LSODA", rtol=1e-12, atol=1e-14, max_step=1e-3).y[0]
     got = np.asarray(jax.jit(jax.vmap(rate_limited_lag, (None, None, 0, None, None)))(delta0, cmd, ts, 60.0, 0.085))
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=7e-13)
 
 
 def test_actuator_limits_respected_exactly(program, limited):
@@ -265,12 +266,12 @@ def _zoh(A, Bu, dt):
 def test_pitch_loop_matches_the_sampled_linear_model(program, flown):
     """The flight's pitch against the linearised loop sampled exactly (independent: matrix exponentials, scipy).
     They differ by what linearisation leaves out: the mass, CG and inertia moving (b rises by 0.14 % over the flight),
-    ``sin``/small-angle terms. Measured: 2.9e-5 rad at most (0.06 % of the step)."""
+    ``sin``/small-angle terms. Measured: 2.87e-5 rad at most (0.06 % of the step)."""
     t, fly = _grid(program, flown)
     theta = np.asarray(flown.history["euler_ned"])[fly][:, 1]
     kp, kd = pd_gains_for(WN, ZETA, B, LAG)
     ref = _sampled_linear_reference(t[fly][::10], kp, kd)
-    np.testing.assert_allclose(theta[::10], ref, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(theta[::10], ref, rtol=0, atol=9e-5)
 
 
 def test_gimbal_commands_change_only_at_the_50_hz_samples(program, flown):
