@@ -368,6 +368,14 @@ REGISTRY = [
     Entry("control-pi-rate-discrete",
           fgnc.DiscretePIRate(period=a(0.02), kp=a(2.0), ki=a(4.0), rate_cmd=a([0.1, -0.2, 0.3]), x0=a([0.01, 0.0, -0.02])),
           _sampled_call, (CMD, NAV)),
+    Entry("control-tvc-autopilot",  # sampled at 12 s (gains between breakpoints), output 0.06 s later: the pitch
+          # actuator in its lag, the yaw one 13 ms past its rate-limited ramp, toward a command clipped at -0.15 rad
+          fgnc.AttitudeAutopilot(
+              kp=Table1D([0.0, 10.0, 20.0], [[2e4, 0.3, 0.25], [3e4, 0.5, 0.4], [2e4, 0.2, 0.3]], "kp"),
+              kd=Table1D([0.0, 20.0], [[1e4, 0.1, 0.12], [2e4, 0.2, 0.15]], "kd"),
+              ki=Table1D([0.0, 20.0], [[1e3, 0.05, 0.04], [2e3, 0.02, 0.03]], "ki"),
+              period=a(0.02), lag=a(30.0), rate_limit=a(2.0), position_limits=a([-0.15, 0.2])),
+          _sampled_call_at(12.0), (CMD, _nav_at(NAV, 12.06))),
     Entry("sensors-imu",
           fgnc.IMU(period=a(0.01), gyro_bias=a([1e-4, -2e-4, 5e-5]), gyro_scale=a([1e-3, -5e-4, 2e-4]),
                    gyro_misalignment=a([[0.0, 1e-3, -2e-3], [5e-4, 0.0, 1e-3], [-1e-3, 2e-3, 0.0]]),
@@ -378,14 +386,6 @@ REGISTRY = [
                    accel_quantum=a([0.07, 0.07, 0.07])),  # quanta coarse enough that the finite differences stay
           # between rounding steps (a zero quantum, perturbed, would switch quantisation on)
           _sampled_call, (NAV_IMU,)),
-    Entry("control-tvc-autopilot",  # sampled at 12 s (gains between breakpoints), output 0.06 s later: the pitch
-          # actuator in its lag, the yaw one 13 ms past its rate-limited ramp, toward a command clipped at -0.15 rad
-          fgnc.AttitudeAutopilot(
-              kp=Table1D([0.0, 10.0, 20.0], [[2e4, 0.3, 0.25], [3e4, 0.5, 0.4], [2e4, 0.2, 0.3]], "kp"),
-              kd=Table1D([0.0, 20.0], [[1e4, 0.1, 0.12], [2e4, 0.2, 0.15]], "kd"),
-              ki=Table1D([0.0, 20.0], [[1e3, 0.05, 0.04], [2e3, 0.02, 0.03]], "ki"),
-              period=a(0.02), lag=a(30.0), rate_limit=a(2.0), position_limits=a([-0.15, 0.2])),
-          _sampled_call_at(12.0), (CMD, _nav_at(NAV, 12.06))),
     # kinematics
     Entry("translational-null", NullTranslational(), _translational_call, TRANSLATIONAL_X),
     Entry("translational-newton", NewtonECI(), _translational_call, TRANSLATIONAL_X),
