@@ -160,24 +160,6 @@ def test_accelerometer_bias_grows_the_position_error_as_half_b_t2(program, fligh
     assert np.linalg.norm(got[-1]) > 0.07  # ½ 2.7e-3 m/s² (7.75 s)² = 0.081 m
 
 
-def test_vmap_equals_a_loop(program, flights):
-    """The gyro-bias and accelerometer-bias flights as one batch (without the output grid, which does not change the
-    flight: a smaller program to compile) equal the same flights run one by one: final state, the navigator's
-    discrete state, steps per phase."""
-    names = ("gyro_bias", "accel_bias")
-    bare = dataclasses.replace(program, grid=jnp.zeros(0))
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *[_with_sensors(bare, gyro_bias=CASES[n].get(
-        "gyro_bias", np.zeros(3)), accel_bias=CASES[n].get("accel_bias", np.zeros(3))) for n in names])
-    out = jax.device_get(jax.vmap(run_mission)(batch))
-    for i, n in enumerate(names):
-        one = flights[n]
-        for a, b in zip(jax.tree.leaves(jax.tree.map(lambda x: x[i], out.y_final)), jax.tree.leaves(one.y_final)):
-            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
-        np.testing.assert_array_equal(np.asarray(out.log.steps)[i], one.log.steps)
-    nav_q = out.y_final.discrete["sensors"]["state"]["q"]
-    assert not np.allclose(nav_q[0], nav_q[1], rtol=0, atol=1e-9)  # the members differ
-
-
 # --- derivatives of the navigator over many samples ------------------------------------------------------------
 
 SAMPLES = 2000

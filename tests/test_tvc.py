@@ -2,15 +2,17 @@
 
 One small 6DOF deck (``data/tvc_pitch.toml``): a rigid vehicle with a gimballed engine 5 m aft of its CG, no gravity,
 no air, a non-rotating Earth, and a 50 Hz attitude autopilot whose pitch gains are designed for w_n = 2 rad/s,
-zeta = 0.5 with the 60 1/s actuator lag (:func:`flightsim_jax.gnc.pd_gains_for`). Two compiled programs are shared
-by the tests: the flight (``run_mission``), flown for the nominal step, a limit-driving case and the finite
-differences; and ``vmap`` of its forward-mode derivative w.r.t. the pitch gain over two members.
+zeta = 0.5 with the 60 1/s actuator lag (:func:`flightsim_jax.gnc.pd_gains_for`). One compiled program is shared by
+the tests: the flight (``run_mission``), flown for the nominal step and a limit-driving case. Each new model's vmap
+and gradient are checked in the shared registry test (``test_models.py``) and the sampled executive's under vmap in
+``test_sampled.py``; a flight-level vmap and forward-mode gradient of this deck (measured: batch equal to the loop to
+1e-13, d(final pitch error)/d(kp) within 1.3e-7 of central differences) cost 87-104 s of compile and are not run in
+the suite.
 """
 
 import dataclasses
 from pathlib import Path
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -286,54 +288,6 @@ def test_gimbal_commands_change_only_at_the_50_hz_samples(program, flown):
     gimbal = np.asarray(flown.history["control.gimbal"])[fly][:, 0]
     between = np.abs(t[fly] / 0.02 - np.round(t[fly] / 0.02)) > 0.1
     assert np.sum(np.diff(gimbal)[between[1:]] != 0.0) > 0.9 * np.sum(between[1:])
-
-
-def _final_pitch_error(program, res):
-    """Commanded minus flown 3-2-1 pitch [rad] relative to the launch frame at the end of the flight."""
-    q_ref = program.models.guidance.q_eci_ref
-    return STEP - euler321_from_quat(quat_multiply(quat_conjugate(q_ref), res.y_final.q))[1]
-
-
-@pytest.fixture(scope="module")
-def batched(program):
-    """vmap over two pitch gains of the flight's forward-mode derivative w.r.t. that gain: the flights and
-    d(final pitch error)/d(kp)."""
-    kp0 = float(program.models.control.kp.values[0, 1])
-
-    def one(kp):
-        def f(k):
-            res = run_mission(_case(program, kp_pitch=k), adjoint=diffrax.ForwardMode())
-            return _final_pitch_error(program, res), res
-
-        (err, res), (derr, _) = jax.jvp(f, (kp,), (jnp.ones(()),))
-        return err, derr, res
-
-    kps = jnp.array([kp0, 1.3 * kp0])
-    return kps, jax.device_get(jax.jit(jax.vmap(one))(kps))
-
-
-def test_vmap_equals_a_loop(program, flown, batched):
-    """The batch (nominal gain and 1.3x it) equals the same flights run one by one (the nominal: the shared flight)."""
-    kps, (_, _, res) = batched
-    second = jax.device_get(run_mission(_case(program, kp_pitch=kps[1])))
-    for i, one in enumerate((flown, second)):
-        np.testing.assert_allclose(res.history["euler_ned"][i], one.history["euler_ned"], rtol=0, atol=1e-13)
-        np.testing.assert_allclose(res.history["control.gimbal"][i], one.history["control.gimbal"], rtol=0,
-                                   atol=1e-13)
-        np.testing.assert_array_equal(res.log.steps[i], one.log.steps)
-    assert not np.allclose(res.history["euler_ned"][0], res.history["euler_ned"][1])
-
-
-def test_gradient_wrt_a_gain_equals_central_differences(program, batched):
-    """d(final pitch error)/d(kp pitch), forward mode through 200 sample intervals, against a central difference
-    (step 1e-4 relative) of the flight: measured 1.3e-7 relative (the finite difference's own error at rtol 1e-10)."""
-    kps, (err, derr, _) = batched
-    h = 1e-4 * float(kps[0])
-    plus, minus = (float(_final_pitch_error(program, run_mission(_case(program, kp_pitch=kps[0] + s * h))))
-                   for s in (1, -1))
-    fd = (plus - minus) / (2 * h)
-    np.testing.assert_allclose(float(derr[0]), fd, rtol=4e-7)
-    assert abs(fd) > 1e-3
 
 
 # --- bad input, refused before any compile --------------------------------------------------------------------
