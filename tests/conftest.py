@@ -40,30 +40,33 @@ if _CACHE:
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 SLOWEST_FIRST = (
-    "test_targeting.py",
+    "test_targeting.py",  # with test_mission_gradients.py and test_optimization.py: one work unit (SAME_PROCESS)
     "test_mission_gradients.py",
     "test_montecarlo.py",
     "test_mission.py",
     "test_notebook.py",
-    "test_gradients.py",
-    "test_executive.py",
     "test_sampled.py",
-    "test_lincov.py",
-    "test_guided_ascent.py",
+    "test_executive.py",
+    "test_gradients.py",
     "test_cli.py",
-    "test_deck_fuzz.py",
+    "test_guided_ascent.py",
+    "test_navigation.py",
+    "test_lincov.py",
     "test_paths.py",
+    "test_deck_fuzz.py",
     "test_dispersions.py",
-    "test_ascent_guidance.py",
-    "test_guidance.py",
-    "test_optimization.py",
+    "test_radar.py",
+    "test_tvc.py",
     "test_analytic.py",
+    "test_ascent_guidance.py",
     "test_executive_loose_ends.py",
-    "test_nesc.py",
     "test_imu.py",
+    "test_guidance.py",
+    "test_nesc.py",
+    "test_optimization.py",
 )
-"""Test files by decreasing time (``pytest --durations``, summed per file, 2 workers, cold cache: targeting 509 s,
-mission gradients 464 s, Monte Carlo 378 s, ... IMU 21 s), the rest after them in name order."""
+"""Test files by decreasing time (``pytest --durations``, summed per file or group, 2 workers, cold cache: the
+derivatives group ~670 s, Monte Carlo ~400 s, mission ~230 s, ... IMU 23 s), the rest after them in name order."""
 
 
 SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py": "derivatives",
