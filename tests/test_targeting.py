@@ -309,6 +309,30 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     assert paths[t.ranking()[0]] == "initial.speed"  # a 1 % faster start moves both outputs most
 
 
+def test_sensitivities_by_forward_mode_equal_reverse_mode(hohmann_spec):
+    """The same table by forward mode: the 20 inputs' directions in three calls of the shared forward program (8, 8
+    and 4 padded to 8), against the reverse-mode table (one call, 2 cotangents padded to 8). Compared normwise per
+    output, on the effects of a 100 % change of each input (of a unit change for inputs whose value is 0):
+    ``max_j |dJ_ij x_j| / max_j |J_ij x_j|``. Entrywise relative gaps are meaningless here: several derivatives are
+    zero by symmetry and come out as rounding noise (e.g. d a / d longitude, 1e-9 m/deg), in each mode different
+    noise. Both reuse the programs the Hohmann targeting compiled."""
+    from flightsim_jax.studies import sensitivity as sens
+
+    outputs = ("semi_major_axis@end", "radius@burn2-")
+    rev = sens.sensitivities(hohmann_spec, outputs)
+    fwd = sens.sensitivities(hohmann_spec, outputs, mode="forward")
+    assert fwd.paths == rev.paths and len(fwd.paths) > 16  # three chunks of directions
+    scale = np.where(rev.values != 0.0, np.abs(rev.values), 1.0)
+    gap = np.max(np.abs(fwd.jac - rev.jac) * scale, axis=1) / np.max(np.abs(rev.jac) * scale, axis=1)
+    print(f"sensitivities, forward vs reverse mode, normwise per output: {gap}")
+    assert np.all(gap < FORWARD_REVERSE_SENSITIVITY_RTOL), gap
+
+
+FORWARD_REVERSE_SENSITIVITY_RTOL = 1.1e-14
+"""3x the worst measured, 3.6e-15 (semi-major axis 3.5e-15, radius 3.6e-15). Entrywise, the zero-by-symmetry entries
+differ by up to 12x their own size (noise against noise), which is what the normwise comparison leaves out."""
+
+
 SENSITIVITY_RTOL = 7e-16
 """da/d(second burn) by reverse mode against vis-viva at the flight the derivatives are of (its recorded steps),
 relative: 3x the measured 2.2e-16, one unit in the last place (the burn acts on the final state through the state

@@ -83,21 +83,25 @@ def _vjp(diff, rest, record, cotangents):
     return primal, jax.vmap(lambda c: pull(c)[0])(cotangents), aux
 
 
-def _pad(stacked, size):
-    """Pad the leading axis of every array leaf with zeros to ``size``."""
-    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.zeros((size - a.shape[0],) + a.shape[1:], a.dtype)]),
+def _pad(stacked):
+    """Pad the leading axis of every array leaf with zeros to :data:`DIRECTIONS`."""
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.zeros((DIRECTIONS - a.shape[0],) + a.shape[1:], a.dtype)]),
                         stacked)
 
 
-def _chunks(stacked):
+def _in_chunks(compiled, program, record, stacked):
+    """``compiled(diff, rest, record, chunk)`` over ``stacked`` (leading axis) :data:`DIRECTIONS` at a time, the last
+    chunk padded with zeros: ``(result, the per-direction outputs, padding dropped)``."""
+    require_float64()
+    diff, rest = _split(program)
     count = jax.tree.leaves(stacked)[0].shape[0]
+    parts, primal = [], None
     for start in range(0, count, DIRECTIONS):
-        part = jax.tree.map(lambda a: a[start:start + DIRECTIONS], stacked)
-        yield min(DIRECTIONS, count - start), _pad(part, DIRECTIONS)
-
-
-def _concat(parts):
-    return jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
+        n = min(DIRECTIONS, count - start)
+        primal_f, out, aux = compiled(diff, rest, record, _pad(jax.tree.map(lambda a: a[start:start + n], stacked)))
+        parts.append(jax.tree.map(lambda a: a[:n], out))
+        primal = _result(primal_f, aux)
+    return primal, jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
 
 
 def flight_jvp(program: Program, record: StepRecord, tangents) -> tuple[MissionResult, MissionResult]:
@@ -105,28 +109,16 @@ def flight_jvp(program: Program, record: StepRecord, tangents) -> tuple[MissionR
     Program's float leaves (``eqx.filter(program, eqx.is_inexact_array)``'s structure) with a leading axis of
     directions. Returns ``(result, tangents)``: the tangents are those of the result's float leaves but the logged
     summaries (None elsewhere), with the same leading axis."""
-    require_float64()
-    diff, rest = _split(program)
-    parts, primal = [], None
-    for count, chunk in _chunks(tangents):
-        primal_f, tangent, aux = _jvp(diff, rest, record, chunk)
-        parts.append(jax.tree.map(lambda a: a[:count], tangent))
-        primal = _result(primal_f, aux)
-    return primal, _concat(parts)
+    return _in_chunks(_jvp, program, record, tangents)
 
 
 def flight_vjp(program: Program, record: StepRecord, cotangents) -> tuple[MissionResult, Program]:
     """The flight on ``record``'s steps at ``program``, and the pull-back of each of ``cotangents`` (pytrees shaped
     like :func:`flight_jvp`'s tangents, with a leading axis) to the Program's float leaves (leading axis kept): one
-    reverse pass per :data:`DIRECTIONS` cotangents."""
-    require_float64()
-    diff, rest = _split(program)
-    parts, primal = [], None
-    for count, chunk in _chunks(cotangents):
-        primal_f, pulled, aux = _vjp(diff, rest, record, chunk)
-        parts.append(jax.tree.map(lambda a: a[:count], pulled))
-        primal = _result(primal_f, aux)
-    return primal, _concat(parts)
+    reverse pass per :data:`DIRECTIONS` cotangents. Every output's cotangent is back-propagated (they are data): on
+    the bundled mission the program costs 287 CPU s to compile, against 225 s for a ``jacrev`` of the final state
+    alone, and holding the logged models out of it (for studies that read no logged quantity) saved 3 %."""
+    return _in_chunks(_vjp, program, record, cotangents)
 
 
 @eqx.filter_jit

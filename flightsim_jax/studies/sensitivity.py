@@ -125,9 +125,11 @@ def _outputs_of(result, o: _Outputs):
 _achieved = eqx.filter_jit(lambda result, o: tg.achieved_values(result, o.event, o.side, o.quantity))
 
 
-def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -> SensitivityTable:
+def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, mode="reverse") -> SensitivityTable:
     """Derivatives of ``outputs`` (``QUANTITY@EVENT`` strings) w.r.t. ``paths`` (default: every numeric deck
-    value, :func:`numeric_paths`) at the deck's values; paths the resolver refuses are listed in ``skipped``."""
+    value, :func:`numeric_paths`) at the deck's values; paths the resolver refuses are listed in ``skipped``.
+    ``mode``: ``"reverse"`` (one pass per 8 outputs, whatever the number of inputs) or ``"forward"`` (one pass per
+    8 inputs)."""
     from ..mission.build import build_mission
 
     spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))  # no output grid needed
@@ -157,7 +159,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -
     resolve_s = time.perf_counter() - t0
     if progress:
         progress(f"{len(good)} inputs resolved ({len(skipped)} refused) in {resolve_s:.1f} s; "
-                 f"differentiating {len(achieves)} outputs by reverse mode …")
+                 f"differentiating {len(achieves)} outputs by {mode} mode …")
     o = _Outputs(tuple(-1 if a.event == tg.END else names.index(a.event) for a in achieves),
                  tuple(a.side for a in achieves), tuple(a.quantity for a in achieves))
     values = np.array([float(np.asarray(v)) for v in resolution.nominal])
@@ -168,7 +170,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None) -
     outputs_of = jax.tree_util.Partial(_outputs_of, o=o)
     jac, replayed = derivatives.output_jacobian(
         jax.tree_util.Partial(_program_of, program=program, resolution=resolution), jnp.asarray(values), outputs_of,
-        record, "reverse")
+        record, mode)
     linearized = np.asarray(derivatives.evaluate_at(outputs_of, replayed))
     deriv_s = time.perf_counter() - t1
     if int(status) != 0 or not bool(fired):
