@@ -75,6 +75,8 @@ SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py":
 
 
 def pytest_xdist_make_scheduler(config, log):
+    if config.getoption("dist") != "loadfile":
+        return None  # another --dist mode asked for: xdist's own scheduler
     from xdist.scheduler import LoadFileScheduling
 
     class GroupedFiles(LoadFileScheduling):
