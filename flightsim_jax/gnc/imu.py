@@ -68,15 +68,14 @@ def gauss_markov_step(b, period, sigma, tau, noise):
     return phi * b + sigma * jnp.sqrt(1.0 - phi**2) * noise
 
 
-@final
-class IMU(AbstractSampled, AbstractSensors):
-    """Strapdown IMU (three gyros, three accelerometers along the body axes), sampled every ``period``.
+class AbstractInertialSensors(eqx.Module):
+    """The fields of a strapdown IMU (its sample period and error model) and their checks, shared by the models that
+    measure with one (:class:`IMU`; :class:`~flightsim_jax.gnc.navigation.StrapdownIMU`, which also navigates):
+    one set of deck keys, defaults and checks.
 
     Per-axis fields are (3,) (a scalar is broadcast); misalignments are (3, 3) small-angle matrices (zero
     diagonal by convention). Defaults: an ideal IMU (no errors, no quantisation, ranges 1e3 rad/s and 1e4 m/s²).
     """
-
-    integrated_outputs: ClassVar[tuple] = ("body_rate", "specific_force_body")
 
     period: jnp.ndarray = _scalar(0.01)  # [s]
     t_ref: jnp.ndarray = _scalar(0.0)  # [s] (the selecting event's, set by the executive)
@@ -98,17 +97,28 @@ class IMU(AbstractSampled, AbstractSensors):
     accel_range: jnp.ndarray = _vec(1.0e4)  # saturation [m/s^2]
 
     def __check_init__(self):
+        name = type(self).__name__  # the concrete model's, which input processing maps to the deck field
         check_scalars(self, "period", "t_ref")
-        check_positive("IMU.period", self.period)
-        for name in ("gyro_misalignment", "accel_misalignment"):
-            check_shape(f"IMU.{name}", getattr(self, name), (3, 3))
-        for name in ("gyro_arw", "gyro_bias_instability", "gyro_quantum", "accel_vrw", "accel_bias_instability",
-                     "accel_quantum"):
-            check_positive(f"IMU.{name}", getattr(self, name), allow_zero=True)
-        for name in ("gyro_bias_tau", "gyro_range", "accel_bias_tau", "accel_range"):
-            check_positive(f"IMU.{name}", getattr(self, name))
-        for name in ("t_ref", "gyro_bias", "gyro_scale", "accel_bias", "accel_scale"):
-            check_finite(f"IMU.{name}", getattr(self, name))
+        check_positive(f"{name}.period", self.period)
+        for field in ("gyro_misalignment", "accel_misalignment"):
+            check_shape(f"{name}.{field}", getattr(self, field), (3, 3))
+        for field in ("gyro_arw", "gyro_bias_instability", "gyro_quantum", "accel_vrw", "accel_bias_instability",
+                      "accel_quantum"):
+            check_positive(f"{name}.{field}", getattr(self, field), allow_zero=True)
+        for field in ("gyro_bias_tau", "gyro_range", "accel_bias_tau", "accel_range"):
+            check_positive(f"{name}.{field}", getattr(self, field))
+        for field in ("t_ref", "gyro_bias", "gyro_scale", "accel_bias", "accel_scale"):
+            check_finite(f"{name}.{field}", getattr(self, field))
+
+
+@final
+class IMU(AbstractInertialSensors, AbstractSampled, AbstractSensors):
+    """Strapdown IMU (three gyros, three accelerometers along the body axes), sampled every ``period``.
+
+    Fields: :class:`AbstractInertialSensors`.
+    """
+
+    integrated_outputs: ClassVar[tuple] = ("body_rate", "specific_force_body")
 
     def init_discrete(self):
         z = jnp.zeros(3)

@@ -60,7 +60,7 @@ from .._math.quaternion import quat_multiply, rotate, safe_norm
 from ..environment.earth import ecef_from_eci, omega_eci, q_eci_ecef, q_ecef_ned
 from ..environment.gravity import GRAVITY_CONSTANTS, J2Gravity
 from ._base import AbstractSampled, AbstractSensors, Navigation
-from .imu import IMU, _matrix, _scalar, _vec
+from .imu import IMU, AbstractInertialSensors, _scalar, _vec
 
 WGS84 = GRAVITY_CONSTANTS["wgs84"]
 
@@ -89,11 +89,12 @@ _IMU_STATE = ("dtheta", "dv", "theta_prev", "v_prev", "gyro_gm", "accel_gm", "gy
 
 
 @final
-class StrapdownIMU(AbstractSampled, AbstractSensors):
+class StrapdownIMU(AbstractInertialSensors, AbstractSampled, AbstractSensors):
     """An IMU and the strapdown navigator that integrates its increments, sampled every ``period`` [s].
 
-    The IMU fields are :class:`~flightsim_jax.gnc.imu.IMU`'s (same names, units and defaults: an ideal IMU); the
-    navigator's are its gravity model (``nav_gm`` [m^3/s^2], ``nav_j2`` [-], ``nav_radius`` [m]; WGS-84 by
+    The IMU fields and their checks are :class:`~flightsim_jax.gnc.imu.IMU`'s, one definition for both
+    (:class:`~flightsim_jax.gnc.imu.AbstractInertialSensors`; an ideal IMU by default); the navigator's are its gravity
+    model (``nav_gm`` [m^3/s^2], ``nav_j2`` [-], ``nav_radius`` [m]; WGS-84 by
     default, ``nav_j2 = 0`` a point mass) and its alignment errors. Needs the 6DOF rotational model (in 3DOF the
     acting attitude is the command and the gyros sense no rotation): input processing refuses it otherwise.
     """
@@ -101,24 +102,6 @@ class StrapdownIMU(AbstractSampled, AbstractSensors):
     integrated_outputs: ClassVar[tuple] = IMU.integrated_outputs
     requires_rotational: ClassVar[tuple] = ("6dof",)  # rotational models it can navigate (checked by build)
 
-    period: jnp.ndarray = _scalar(0.01)  # [s]
-    t_ref: jnp.ndarray = _scalar(0.0)  # [s] (the selecting event's, set by the executive)
-    gyro_bias: jnp.ndarray = _vec()  # [rad/s]
-    gyro_scale: jnp.ndarray = _vec()  # scale-factor error [-]
-    gyro_misalignment: jnp.ndarray = _matrix()  # [rad]
-    gyro_arw: jnp.ndarray = _vec()  # angle random walk [rad/sqrt(s)]
-    gyro_bias_instability: jnp.ndarray = _vec()  # Gauss-Markov standard deviation [rad/s]
-    gyro_bias_tau: jnp.ndarray = _vec(100.0)  # Gauss-Markov correlation time [s]
-    gyro_quantum: jnp.ndarray = _vec()  # delta-angle quantum [rad] (0: none)
-    gyro_range: jnp.ndarray = _vec(1.0e3)  # saturation [rad/s]
-    accel_bias: jnp.ndarray = _vec()  # [m/s^2]
-    accel_scale: jnp.ndarray = _vec()  # [-]
-    accel_misalignment: jnp.ndarray = _matrix()  # [rad]
-    accel_vrw: jnp.ndarray = _vec()  # velocity random walk [(m/s)/sqrt(s)]
-    accel_bias_instability: jnp.ndarray = _vec()  # [m/s^2]
-    accel_bias_tau: jnp.ndarray = _vec(100.0)  # [s]
-    accel_quantum: jnp.ndarray = _vec()  # delta-velocity quantum [m/s] (0: none)
-    accel_range: jnp.ndarray = _vec(1.0e4)  # saturation [m/s^2]
     nav_gm: jnp.ndarray = _scalar(WGS84["mu"])  # the flight software's gravitational parameter [m^3/s^2]
     nav_j2: jnp.ndarray = _scalar(WGS84["j2"])  # its J2 [-]
     nav_radius: jnp.ndarray = _scalar(WGS84["radius"])  # its reference radius [m]
@@ -127,7 +110,6 @@ class StrapdownIMU(AbstractSampled, AbstractSensors):
     align_attitude_error: jnp.ndarray = _vec()  # rotation from true to navigated body axes at alignment [rad]
 
     def __check_init__(self):
-        self.imu()  # the IMU's own checks, under this model's name
         check_scalars(self, "nav_gm", "nav_j2", "nav_radius")
         check_positive("StrapdownIMU.nav_gm", self.nav_gm)
         check_positive("StrapdownIMU.nav_radius", self.nav_radius)
@@ -138,15 +120,7 @@ class StrapdownIMU(AbstractSampled, AbstractSensors):
 
     def imu(self) -> IMU:
         """The IMU this model measures with (its IMU fields)."""
-        try:
-            return IMU(**{f.name: getattr(self, f.name) for f in dataclasses.fields(IMU)})
-        except Exception as e:  # restate the IMU's complaint under this model's name (the deck maps it to a key)
-            field = getattr(e, "field", None)
-            if field and field.startswith("IMU.") and getattr(e, "problem", None):
-                from .._checks import fail
-
-                fail("StrapdownIMU." + field[4:], e.problem)
-            raise
+        return IMU(**{f.name: getattr(self, f.name) for f in dataclasses.fields(AbstractInertialSensors)})
 
     def gravity(self, r_eci):
         """The flight software's gravitational acceleration [m/s^2], ECI, at ``r_eci`` [m]."""
