@@ -161,83 +161,96 @@ def _final_elements(program, result):
     return {f"final.{k}": v for k, v in e.items()}
 
 
-def cmd_target(args) -> int:
-    """Target the deck's ``[targeting]`` section; print the iteration table; write the targeted deck."""
-    import os
+def _study_deck(path, section):
+    """``(deck path, spec)`` of a deck that must have a ``[section]`` (InputError naming it otherwise)."""
     from pathlib import Path
 
     from .mission.deck import load_deck
-    from .studies import targeting as tg
 
-    deck = Path(args.deck)
+    deck = Path(path)
     spec = load_deck(deck)
-    if spec.targeting is None:
-        raise InputError(f"{deck}: targeting: missing (the deck has no [targeting] section)")
-    t0 = time.perf_counter()
-    prep = tg.prepare(spec, tg.problem_from_deck(spec.targeting))
-    print(f"mission {spec.name!r}: {len(prep.paths)} varies, {len(prep.labels)} achieves, "
-          f"{prep.problem.method}, Jacobian by {'jacfwd' if prep.mode == 'forward' else 'jacrev'} "
-          f"— prepared in {time.perf_counter() - t0:.1f} s")
-    print("compiling the residual and its Jacobian (the first row's time includes it) …", flush=True)
+    if getattr(spec, section) is None:
+        raise InputError(f"{deck}: {section}: missing (the deck has no [{section}] section)")
+    return deck, spec
+
+
+def _iteration_printer(format_iteration, labels):
+    """The solvers' per-iteration callback: one row of ``format_iteration`` each, the header before the first."""
     first = [True]
 
     def show(it):
-        print(tg.format_iteration(it, prep.labels, header=first[0]), flush=True)
+        print(format_iteration(it, labels, header=first[0]), flush=True)
         first[0] = False
 
-    res = tg.solve(prep, callback=show)
+    return show
+
+
+def _print_varies(res, start, heading):
+    print(f"\n{'vary':<40}{'start':>22}{heading:>22}")
+    for p, a, b in zip(res.paths, start, res.values):
+        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+
+
+def _write_deck(out, deck, suffix, text, what):
+    """Write the solved deck as ``OUT/DECK_suffix.toml``."""
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = out / f"{deck.stem}_{suffix}.toml"
+    written.write_text(text)
+    print(f"\nwrote {written} (the deck with the {what} values)")
+
+
+def _mode(prep):
+    return "forward mode" if prep.mode == "forward" else "reverse mode"
+
+
+def cmd_target(args) -> int:
+    """Target the deck's ``[targeting]`` section; print the iteration table; write the targeted deck."""
+    import os
+
+    from .studies import targeting as tg
+
+    deck, spec = _study_deck(args.deck, "targeting")
+    t0 = time.perf_counter()
+    prep = tg.prepare(spec, tg.problem_from_deck(spec.targeting))
+    print(f"mission {spec.name!r}: {len(prep.paths)} varies, {len(prep.labels)} achieves, "
+          f"{prep.problem.method}, Jacobian by {_mode(prep)} — prepared in {time.perf_counter() - t0:.1f} s")
+    print("compiling the residual and its Jacobian (the first row's time includes it) …", flush=True)
+    res = tg.solve(prep, callback=_iteration_printer(tg.format_iteration, prep.labels))
     print(f"\nstatus: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} mission "
           f"evaluations (each with its Jacobian); compile + first evaluation {res.compile_seconds:.1f} s; "
           f"load {os.getloadavg()[0]:.1f}")
-    print(f"\n{'vary':<40}{'start':>22}{'targeted':>22}")
-    for p, a, b in zip(res.paths, prep.compiled.start, res.values):
-        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+    _print_varies(res, prep.compiled.start, "targeted")
     print(f"\n{'achieve':<32}{'desired':>20}{'achieved':>22}{'error':>14}{'tolerance':>12}")
     for a, v in zip(prep.problem.achieve, res.achieved):
         print(f"{a.label:<32}{a.desired:>20.12g}{float(v):>22.12g}{float(v) - a.desired:>14.3e}{a.tolerance:>12.3g}")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        written = out / f"{deck.stem}_targeted.toml"
-        written.write_text(tg.targeted_deck_text(deck.read_text(), spec, res))
-        print(f"\nwrote {written} (the deck with the targeted values)")
+        _write_deck(args.out, deck, "targeted", tg.targeted_deck_text(deck.read_text(), spec, res), "targeted")
     return 0 if res.converged else 4
 
 
 def cmd_optimize(args) -> int:
     """Optimise the deck's ``[optimization]`` section (SLSQP); print the iteration table; write the optimised deck."""
     import os
-    from pathlib import Path
 
-    from .mission.deck import load_deck
     from .studies import optimization as op
 
-    deck = Path(args.deck)
-    spec = load_deck(deck)
-    if spec.optimization is None:
-        raise InputError(f"{deck}: optimization: missing (the deck has no [optimization] section)")
+    deck, spec = _study_deck(args.deck, "optimization")
     t0 = time.perf_counter()
     prep = op.prepare(spec, op.problem_from_deck(spec.optimization))
     obj = prep.problem.objective
     print(f"mission {spec.name!r}: {len(prep.paths)} varies, {obj.sense} {obj.label}, {len(prep.labels)} "
-          f"constraints, SLSQP, Jacobian by {'jacfwd' if prep.mode == 'forward' else 'jacrev'} "
-          f"— prepared in {time.perf_counter() - t0:.1f} s")
+          f"constraints, SLSQP, Jacobian by {_mode(prep)} — prepared in {time.perf_counter() - t0:.1f} s")
     print("compiling the quantities and their Jacobian (the first row's time includes it) …", flush=True)
-    first = [True]
-
-    def show(it):
-        print(op.format_iteration(it, prep.labels, header=first[0]), flush=True)
-        first[0] = False
-
-    res = op.solve(prep, callback=show)
+    res = op.solve(prep, callback=_iteration_printer(op.format_iteration, prep.labels))
     print(f"\nstatus: {res.status_message}: {res.message}; {len(res.iterations) - 1} iterations, {res.evaluations} "
           f"mission evaluations (each with its Jacobian); compile + first evaluation {res.compile_seconds:.1f} s; "
           f"load {os.getloadavg()[0]:.1f}")
     print(f"objective ({obj.sense} {obj.label}): {res.objective!r}; "
           f"{'feasible' if res.feasible else 'INFEASIBLE'} (worst violation {res.violation:.3g} tolerances)")
-    print(f"\n{'vary':<40}{'start':>22}{'optimised':>22}")
-    for p, a, b in zip(res.paths, prep.compiled.start, res.values):
-        print(f"{p:<40}{float(a):>22.12g}{float(b):>22.12g}")
+    _print_varies(res, prep.compiled.start, "optimised")
     if prep.problem.constraints:
         print(f"\n{'constraint':<32}{'bound':>24}{'achieved':>22}{'tolerance':>12}")
     for c, v in zip(prep.problem.constraints, res.achieved):
@@ -245,11 +258,8 @@ def cmd_optimize(args) -> int:
                  f"{'' if c.lower is None else f'>= {c.lower:.6g} '}{'' if c.upper is None else f'<= {c.upper:.6g}'}")
         print(f"{c.label:<32}{bound:>24}{float(v):>22.12g}{c.tolerance:>12.3g}")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        written = out / f"{deck.stem}_optimized.toml"
-        written.write_text(op.optimized_deck_text(deck.read_text(), spec, res))
-        print(f"\nwrote {written} (the deck with the {'optimised' if res.converged else 'best feasible'} values)")
+        _write_deck(args.out, deck, "optimized", op.optimized_deck_text(deck.read_text(), spec, res),
+                    "optimised" if res.converged else "best feasible")
     return 0 if res.converged else 4
 
 
