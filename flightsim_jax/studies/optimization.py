@@ -11,8 +11,8 @@ across an event, at an event's t⁻/t⁺ or at the end of flight.
 
 **One compiled function.** The objective's terms and the constraints' quantities are stacked into one vector
 q(x) of achieved quantities over the scaled varies x; its value and Jacobian come from targeting's compiled
-``value_and_jacobian`` (``jacfwd`` with ``diffrax.ForwardMode`` when there are no more varies than quantities,
-else ``jacrev``), compiled once per mission structure and reused at every point SLSQP asks for. The objective
+``value_and_jacobian`` (forward mode when there are no more varies than quantities, else reverse mode, through
+the mission's shared derivative programs), compiled once per mission structure and reused at every point SLSQP asks for. The objective
 f = ±(w · q_terms) / scale, its gradient, the constraints (in tolerance units) and their Jacobians are all rows
 of that one evaluation (cached by x: SLSQP asks for f, ∇f and each constraint family at the same point).
 

@@ -6,9 +6,10 @@ quantity at an event's t⁻ or t⁺, or at the end of flight). The residual
     r_i(x) = (achieved_i(x) - desired_i) / tolerance_i,      x_j = (value_j - start_j) / scale_j,
 
 is a pure JAX function of the scaled varies over a built Program (``Resolution.apply`` then ``run_mission``);
-the target is reached when every ``|r_i| <= 1``. Its Jacobian comes from ``jax.jacfwd`` (with
-``diffrax.ForwardMode``) when there are no more varies than achieves, else ``jax.jacrev`` (the default
-checkpointed adjoint): one pass per column or per row, whichever is fewer (DESIGN 5). At each point the mission
+the target is reached when every ``|r_i| <= 1``. Its Jacobian comes from forward mode (``diffrax.ForwardMode``) when
+there are no more varies than achieves, else reverse mode (the default checkpointed adjoint): one pass per column or
+per row, whichever is fewer (DESIGN 5), through the mission's shared derivative programs
+(:mod:`flightsim_jax.executive.derivatives`). At each point the mission
 is flown once with the deck's step control, which gives the residual and records the steps, and the Jacobian is that
 of the flight on those steps (``record_steps``, ``run_mission(steps=)``): both modes then differentiate the same
 discrete flight (an adaptive flight's step sequence moves with the last bits of the arithmetic, and so would the
@@ -773,7 +774,7 @@ def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, m
     """Retarget every dispersed sample (``indices``, or ``range(samples)``, of the study with root ``seed``: the
     Monte Carlo study's draws) from the deck's values, all under one ``vmap``.
 
-    One compiled, vmapped ``value_and_jacobian`` (``jacfwd``/``jacrev`` as ``prep.mode``) evaluates the whole
+    One compiled, vmapped :func:`_jacobian` (``jacfwd``/``jacrev`` as ``prep.mode``) evaluates the whole
     population per pass; the Gauss-Newton step is batched (``jnp.linalg.lstsq`` under ``vmap``). Per sample: a
     trial point is accepted when its residual norm drops (then a new full step from its Jacobian), else the step is
     halved (``max_halvings`` times, then "stalled"); a sample freezes once converged (every ``|r_i| <= 1``), stalled
