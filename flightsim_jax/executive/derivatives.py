@@ -50,10 +50,14 @@ def _flight(diff, rest, record, adjoint):
     (:func:`~.trajectory.summary_value`), because here every output's cotangent is data, and a zero cotangent
     times the infinite partial of a quantity where it is singular (the Mach number without an atmosphere, the
     inclination of an equatorial orbit) is NaN."""
-    result = _run(eqx.combine(diff, rest), None, adjoint, record, True)[0]
-    summaries = _summaries(result)
+    return _hold(_run(eqx.combine(diff, rest), None, adjoint, record, True)[0])
+
+
+def _hold(result):
+    """``(the differentiated part of result, the rest)``: the float leaves but the logged summaries, and the rest
+    with the summaries (:func:`_result` puts them back together)."""
     differentiated, other = _split(eqx.tree_at(_summaries, result, ({}, {})))
-    return differentiated, (other, summaries)
+    return differentiated, (other, _summaries(result))
 
 
 def _result(differentiated, aux):
@@ -139,8 +143,8 @@ def directions(program_of: Callable, x):
 
 def _outputs(outputs_of, result):
     """``(differentiated part of result, outputs_of as a function of it)``, split as :func:`_flight` splits."""
-    differentiated, other = _split(eqx.tree_at(_summaries, result, ({}, {})))
-    return differentiated, lambda d: outputs_of(_result(d, (other, _summaries(result))))
+    differentiated, aux = _hold(result)
+    return differentiated, lambda d: outputs_of(_result(d, aux))
 
 
 @eqx.filter_jit
