@@ -6,7 +6,10 @@
 ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``); ``run``
-ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies.
+ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies. The study commands (``montecarlo``, ``lincov``,
+``target``, ``optimize``, ``sensitivity``) keep their compiled programs in JAX's persistent compilation cache
+(:mod:`flightsim_jax.studies.compilation_cache`: ``$FLIGHTSIM_JAX_CACHE``, ``off`` to disable), so that a second run
+of a deck skips XLA's part of the compile.
 """
 
 import argparse
@@ -17,6 +20,8 @@ from importlib import resources
 from ._checks import InputError
 
 BUNDLED = "four_stage.toml"
+CACHED = ("lincov", "target", "optimize", "sensitivity")
+"""Commands whose programs are compiled under the persistent cache here (``montecarlo`` sets it up itself)."""
 
 
 def _bundled_path():
@@ -390,7 +395,13 @@ def main(argv=None) -> int:
     sen.set_defaults(func=cmd_sensitivity)
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        if args.command not in CACHED:
+            return args.func(args)
+        from .studies.compilation_cache import cacheable, enable_compilation_cache
+
+        enable_compilation_cache()
+        with cacheable():
+            return args.func(args)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -408,3 +408,27 @@ def test_each_sample_flies_its_own_sensor_noise(tmp_path, cache):
     np.testing.assert_array_equal(np.asarray(M.chunk_runner(spec, 2, lanes=2).keys(SEED, [1])[0]),
                                   np.asarray(sample_key(SEED, 1)))
     assert not np.array_equal(np.asarray(sample_key(SEED, 0)), np.asarray(sample_key(SEED, 1)))
+
+
+def test_compilation_cache_directory(tmp_path, monkeypatch):
+    """Where the study commands' persistent cache goes: an explicit path, else ``$FLIGHTSIM_JAX_CACHE`` (``off``:
+    none), else the directory JAX is already configured with, else the default under the home directory."""
+    from flightsim_jax.studies.compilation_cache import DEFAULT_CACHE, enable_compilation_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        monkeypatch.setenv("FLIGHTSIM_JAX_CACHE", "off")
+        assert enable_compilation_cache() is None and jax.config.jax_compilation_cache_dir == before
+        monkeypatch.delenv("FLIGHTSIM_JAX_CACHE")
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path / "configured"))
+        assert enable_compilation_cache() == str(tmp_path / "configured")
+        monkeypatch.setenv("FLIGHTSIM_JAX_CACHE", str(tmp_path / "env"))
+        assert enable_compilation_cache() == str(tmp_path / "env") == jax.config.jax_compilation_cache_dir
+        assert enable_compilation_cache(str(tmp_path / "given")) == jax.config.jax_compilation_cache_dir
+        assert (tmp_path / "given").is_dir()
+        monkeypatch.delenv("FLIGHTSIM_JAX_CACHE")
+        jax.config.update("jax_compilation_cache_dir", None)
+        monkeypatch.setattr("flightsim_jax.studies.compilation_cache.DEFAULT_CACHE", tmp_path / "home")
+        assert enable_compilation_cache() == str(tmp_path / "home") != str(DEFAULT_CACHE)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)

@@ -27,7 +27,6 @@ dir``, on for studies) can store it (DESIGN 7: JAX does not cache executables wi
 distributed (``scheduler=``) runs the same chunk function on its workers; a chunk lost with its worker is rerun.
 """
 
-import contextlib
 import dataclasses
 import hashlib
 import json
@@ -48,6 +47,7 @@ from .._math.orbits import orbital_elements
 from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
 from ..mission.spec import MissionSpec
+from .compilation_cache import cacheable, enable_compilation_cache
 from .dispersions import DispersionSet, draw, draw_keys, prepare
 
 FORMAT = 1
@@ -61,9 +61,6 @@ ELEMENTS = ("raan", "energy", "angular_momentum")
 """Two-body elements at the end of flight beyond ``SUMMARY`` (``final.*``; SI units, radians)."""
 FINAL = SUMMARY + ELEMENTS
 """``final.*`` columns: the end of flight (:data:`END_OF_FLIGHT`)."""
-CACHE_ENV = "FLIGHTSIM_JAX_CACHE"
-"""Environment variable naming the persistent compilation cache directory of studies (default
-``~/.cache/flightsim_jax/jax``; ``off`` disables it)."""
 
 
 class StudyError(InputError):
@@ -114,31 +111,6 @@ def versions() -> dict:
 
 
 # --- the compiled chunk ----------------------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def cacheable():
-    """Trace with equinox's runtime checks as NaNs, not host callbacks (``EQX_ON_ERROR=nan``), so that the
-    executable can enter the persistent cache (DESIGN 7); the previous setting is restored afterwards."""
-    import equinox._errors as eqx_errors  # the module-level default that error_if reads when it is traced
-
-    before = eqx_errors.EQX_ON_ERROR
-    eqx_errors.EQX_ON_ERROR = "nan"
-    try:
-        yield
-    finally:
-        eqx_errors.EQX_ON_ERROR = before
-
-
-def enable_compilation_cache(path=None):
-    """Turn on JAX's persistent compilation cache at ``path`` (default: ``$FLIGHTSIM_JAX_CACHE`` or
-    ``~/.cache/flightsim_jax/jax``; ``"off"``: leave it off). Returns the directory or None."""
-    path = path or os.environ.get(CACHE_ENV) or str(Path.home() / ".cache" / "flightsim_jax" / "jax")
-    if path == "off":
-        return None
-    Path(path).mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))  # JAX's defaults: programs that took >= 1 s to compile
-    return str(path)
 
 
 def study_spec(spec: MissionSpec) -> MissionSpec:
