@@ -2,8 +2,8 @@
 shared by the test processes; the costliest files scheduled first.
 
 **Compilation cache.** Several files compile the same programs (the bundled mission in ``test_mission.py``,
-``test_guided_ascent.py``, the notebook's kernel, ...), and under ``pytest -n 2 --dist loadfile`` they run in
-different processes, which share nothing in memory. JAX's persistent cache shares the executables through a
+``test_guided_ascent.py``, the Monte Carlo command line's subprocesses, ...), and under ``pytest -n 2 --dist
+loadfile`` they run in different processes, which share nothing in memory. JAX's persistent cache shares the executables through a
 directory (``.pytest_cache/jax``, or ``$FLIGHTSIM_TEST_JAX_CACHE``; set it to an empty string to turn the cache
 off). JAX writes no entry for a program that holds a host callback, and equinox's runtime checks (``error_if``,
 inside diffrax: the sign of ``dt0``, the save times lying in ``[t0, t1]``) are host callbacks on CPU unless
@@ -11,7 +11,8 @@ inside diffrax: the sign of ``dt0``, the save times lying in ``[t0, t1]``) are h
 No test expects such a runtime error (bad input is refused by :class:`~flightsim_jax.InputError` before any
 compile, and the executive runs its solves with ``throw=False`` and reports a status); a check that did fire
 would surface as NaN in the results, which the tests' assertions do not pass. Both are exported to the
-environment, so that subprocesses (the notebook's kernel) use them too.
+environment, so that subprocesses (the command-line and Dask tests') use them too. The notebooks run in the test
+process instead (``tests/notebook_kernel.py``), each in the test file whose compiled programs it reuses.
 
 **Order.** ``--dist loadfile`` hands whole files to the workers in collection order; the files that take longest
 (measured, see the list) go first so that the two workers end together.
@@ -31,6 +32,7 @@ _CACHE = os.environ.setdefault("FLIGHTSIM_TEST_JAX_CACHE", str(Path(__file__).re
                                                                 / "jax"))
 if _CACHE:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+os.environ.setdefault("FLIGHTSIM_JAX_CACHE", _CACHE or "off")  # the study commands' cache: the tests' one, or none
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -44,7 +46,6 @@ SLOWEST_FIRST = (
     "test_mission_gradients.py",
     "test_montecarlo.py",
     "test_mission.py",
-    "test_notebook.py",
     "test_sampled.py",
     "test_executive.py",
     "test_gradients.py",

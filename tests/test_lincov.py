@@ -17,7 +17,7 @@ from flightsim_jax.executive.trajectory import run_mission
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
 from flightsim_jax.cli import main
-from flightsim_jax.studies.dispersions import (Choice, GaussMarkovProfile, LogNormal, MultivariateNormal,
+from flightsim_jax.studies.dispersions import (Choice, LogNormal, MultivariateNormal,
                                                Normal, TruncatedNormal, Uniform, draw, prepare)
 from flightsim_jax.studies.lincov import deck_lincov, dispersion_moments, lincov, mission_outputs, output_names
 from flightsim_jax.studies.paths import resolve
@@ -126,3 +126,26 @@ def test_dispersion_moments_match_their_sampled_moments():
     i, j = dset.paths.index("events.IGN.mass.dry_masses"), dset.paths.index("events.IGN.mass.payload_mass")
     corr = np.corrcoef(samples[:, [i, j]].T)[0, 1]
     assert corr == pytest.approx(cov[i, j] / (sd[i] * sd[j]), abs=0.01)
+
+
+def test_dispersion_study_notebook_executes(study):
+    """``notebooks/dispersion_study.ipynb`` runs top to bottom (in this process, :mod:`notebook_kernel`: its LinCov
+    of this file's deck reuses the fixture's compiled Jacobian); its summary line holds what it must show. Its study
+    uses the tests' persistent compilation cache, or none when the tests run without one (``$FLIGHTSIM_JAX_CACHE``,
+    conftest.py)."""
+    import json
+
+    from notebook_kernel import NOTEBOOKS, execute, texts_and_images
+
+    outputs, images = texts_and_images(execute(NOTEBOOKS / "dispersion_study.ipynb"))
+    line = next(ln for ln in outputs.splitlines() if ln.startswith("STUDY_SUMMARY "))
+    summary = json.loads(line[len("STUDY_SUMMARY "):])
+    assert summary["samples"] == 32 and summary["completed"] == 32
+    assert summary["figures"] == ["histograms.png", "scatter_matrix.png", "apsides_ellipse.png", "ground_ellipse.png"]
+    assert images == 4
+    for name, c in summary["comparison"].items():
+        # common random numbers: LinCov's J S_x J^T against the sample sigma of the same draws (nonlinearity only;
+        # measured 3.4e-3 at most, MECO.time); the plain LinCov sigma within 3 standard errors of the Monte Carlo's
+        # (sigma / sqrt(2 (N - 1)); measured at most 0.24, MECO.plus.inertial_speed)
+        assert abs(c["mc_sigma"] / c["crn_sigma"] - 1.0) < 1e-2, name
+        assert abs(c["lincov_sigma"] / c["mc_sigma"] - 1.0) < 3.0 / np.sqrt(2 * (summary["completed"] - 1)), name

@@ -271,3 +271,16 @@ def test_fixed_step_batch_equals_one_by_one():
         for name, gap in gaps.items():
             assert gap < FIXED_STEP_RTOL, (i, name, gap)
     print(f"fixed steps: worst batched/unbatched gap = {worst:.3g}")
+
+
+def test_notebook_executes(mission):
+    """``notebooks/four_stage_mission.ipynb`` runs top to bottom (in this process, :mod:`notebook_kernel`: its flight
+    of the bundled deck reuses the fixture's compiled program) and reports the fixture's orbits."""
+    from notebook_kernel import NOTEBOOKS, execute, texts_and_images
+
+    program, result = mission
+    outputs, _ = texts_and_images(execute(NOTEBOOKS / "four_stage_mission.ipynb"))
+    k5 = _slot_of(program, result, "E5")
+    apo, peri = (float(result.log.summary_plus[k][k5]) / 1e3 for k in ("apoapsis_altitude", "periapsis_altitude"))
+    assert f"parking orbit: {apo:.2f} x {peri:.2f} km" in outputs, outputs
+    assert "final orbit:" in outputs

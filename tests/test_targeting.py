@@ -405,3 +405,20 @@ def test_batched_targeting_retargets_every_dispersed_sample(batched):
           f"iterations {res.iterations}")
     assert np.all(np.abs(rel) < BATCH_RTOL), rel
     assert 1 <= res.iterations.max() <= prep.problem.max_iterations
+
+
+# --- the notebook -------------------------------------------------------------------------------------------------
+
+
+def test_targeting_notebook_executes(hohmann, bundled):
+    """``notebooks/targeting.ipynb`` runs top to bottom: the Hohmann targeting and optimisation and the bundled
+    mission targeted all report convergence, and it draws its figure. It runs in this process
+    (:mod:`notebook_kernel`), so its calls reuse the programs compiled for the fixtures it names (and for
+    test_optimization.py, in this worker too); the precision of its results is the business of the tests here and
+    in test_optimization.py, which solve the same decks."""
+    from notebook_kernel import NOTEBOOKS, execute, texts_and_images
+
+    outputs, images = texts_and_images(execute(NOTEBOOKS / "targeting.ipynb"))
+    assert "converged after" in outputs and "converged (feasible optimum)" in outputs, outputs
+    assert f"four-stage mission: converged after {len(bundled['res'].iterations) - 1} iterations" in outputs, outputs
+    assert images == 1
