@@ -127,6 +127,17 @@ def test_unknown_achieve_event_is_refused(hohmann_spec, nothing_compiles):
         tg.prepare(hohmann_spec, _problem(hohmann_spec, achieve=(bad,)))
 
 
+def test_an_event_named_end_is_that_event():
+    """``event = "end"`` is the end of flight, unless the mission has an event of that name (the Hohmann decks do):
+    then it is that event, whose t⁻ and jumps can be achieved; without one, a jump at the end is refused."""
+    named, unnamed = ("start", "burn1", "end"), ("start", "burn1", "burn2")
+    assert tg.quantity_layout("a", "radius", "end", "minus", named) == (2, "minus", "radius")
+    assert tg.quantity_layout("a", "delta_v", "end", "plus", named) == (2, "plus", "delta_v")
+    assert tg.quantity_layout("a", "radius", "end", "minus", unnamed) == (-1, "minus", "radius")
+    with pytest.raises(InputError, match=r"a\.event: 'delta_v' is a jump across an event \(t⁻ to t⁺\): name the"):
+        tg.quantity_layout("a", "delta_v", "end", "plus", unnamed)
+
+
 def test_bounds_excluding_the_start_are_refused(hohmann_spec, nothing_compiles):
     vary = (tg.Vary("events.burn1.delta_v[0]", 100.0, lower=2100.0, upper=2500.0),)
     with pytest.raises(InputError, match=r"targeting\.vary\[0\]: the bounds \[2100.0, 2500.0\] exclude the deck's "

@@ -141,7 +141,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
         if a.quantity not in tg.QUANTITIES:
             raise deck_error(f"--of[{i}]", f"unknown quantity {a.quantity!r} (quantities: {list(tg.QUANTITIES)})"
                              f"{did_you_mean(a.quantity, tg.QUANTITIES)}")
-        if a.event != tg.END and a.event not in names:
+        if tg.event_index(a.event, names) is None:
             raise deck_error(f"--of[{i}]", f"unknown event {a.event!r} (events: {list(names)} or 'end')")
     paths = numeric_paths(spec) if paths is None else list(paths)
     t0 = time.perf_counter()
@@ -160,7 +160,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
     if progress:
         progress(f"{len(good)} inputs resolved ({len(skipped)} refused) in {resolve_s:.1f} s; "
                  f"differentiating {len(achieves)} outputs by {mode} mode …")
-    o = _Outputs(tuple(-1 if a.event == tg.END else names.index(a.event) for a in achieves),
+    o = _Outputs(tuple(tg.event_index(a.event, names) for a in achieves),
                  tuple(a.side for a in achieves), tuple(a.quantity for a in achieves))
     values = np.array([float(np.asarray(v)) for v in resolution.nominal])
     t1 = time.perf_counter()

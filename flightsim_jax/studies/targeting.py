@@ -103,8 +103,8 @@ class Achieve:
     """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`, of
     :data:`STATE_QUANTITIES` or of :data:`JUMP_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁺ of the
-    last event that fired: ``studies.montecarlo.END_OF_FLIGHT``); ``desired`` and ``tolerance`` in the quantity's SI
-    units."""
+    last event that fired: ``studies.montecarlo.END_OF_FLIGHT``), unless the mission has an event named "end"
+    (:func:`event_index`); ``desired`` and ``tolerance`` in the quantity's SI units."""
 
     quantity: str
     desired: float
@@ -290,6 +290,14 @@ def resolve_varies(spec, varies, program, section="targeting"):
     return resolution, start, scale, lower, upper
 
 
+def event_index(event, names):
+    """The index of ``event`` among the mission's event ``names``; -1 for the end of flight (``event = "end"``);
+    None if neither. An event that is itself named "end" is that event: a deck's own name wins over the keyword."""
+    if event in names:
+        return list(names).index(event)
+    return -1 if event == END else None
+
+
 def quantity_layout(path, quantity, event, side, names):
     """One achieved quantity checked against the mission (InputError naming ``path.quantity``, ``path.event`` or
     ``path.side``): ``(event index or -1 for the end, side, quantity)``, the layout :func:`achieved_values`
@@ -298,19 +306,20 @@ def quantity_layout(path, quantity, event, side, names):
     if quantity not in QUANTITIES:
         raise deck_error(f"{path}.quantity", f"unknown achieve quantity {quantity!r} (quantities: "
                          f"{list(QUANTITIES)}){did_you_mean(quantity, QUANTITIES)}")
-    if event != END and event not in names:
+    k = event_index(event, names)
+    if k is None:
         raise deck_error(f"{path}.event", f"unknown event {event!r} (events: {list(names)} or 'end')"
                          f"{did_you_mean(event, names)}")
     if side not in SIDES:
         raise deck_error(f"{path}.side", f"expected 'minus' (t⁻) or 'plus' (t⁺), got {side!r}")
     if quantity in JUMP_QUANTITIES:
-        if event == END:
+        if k < 0:
             raise deck_error(f"{path}.event", f"{quantity!r} is a jump across an event (t⁻ to t⁺): name the event")
-        if event == names[0]:
+        if k == 0:
             raise deck_error(f"{path}.event", f"the first event ({names[0]}) has no t⁻, so no jump {quantity!r}")
-    elif event == names[0] and side == "minus":
+    elif k == 0 and side == "minus":
         raise deck_error(f"{path}.side", f"the first event ({names[0]}) has no t⁻")
-    return (-1 if event == END else names.index(event)), side, quantity
+    return k, side, quantity
 
 
 def choose_mode(jacobian, n, m):
