@@ -44,7 +44,6 @@ from flightsim_jax.studies.lincov import (LinCov, input_names, mission_outputs, 
 from flightsim_jax.studies.paths import resolve  # noqa: E402
 
 from _common import compile_timed, finish, load, report_environment, row, row_compile, steady_state  # noqa: E402
-from bench_population import load_program  # noqa: E402
 
 OUTPUTS = ("E5.plus.apoapsis_altitude", "E5.plus.periapsis_altitude", "E5.plus.inclination", "E5.time",
            "E5.plus.mass", "E9.time", "final.semi_major_axis", "final.eccentricity", "final.inclination",
@@ -176,7 +175,7 @@ def main():
         print(f"{name:<28} {mc:>12.5g} {mc / np.sqrt(2 * ok.sum()):>9.2g} {lin:>12.5g} {lin / mc:>7.3f} {crn / mc:>9.4f}")
     worst = max(crn_gaps)
     needed = int(np.ceil(0.5 / max(worst, 1e-6) ** 2))
-    row(f"\nsamples used (finite outputs)", f"{ok.sum()} / {args.samples}")
+    row("\nsamples used (finite outputs)", f"{ok.sum()} / {args.samples}")
     row("worst |MC / LinCov(CRN) - 1| (nonlinearity), outputs not listed above", f"{worst:.3g}")
     row("Monte Carlo samples for a sigma that accurate (1/sqrt(2N))", f"{needed}")
     row("  their time at the measured rate + the compile [s], against LinCov's",

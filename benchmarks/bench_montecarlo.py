@@ -291,7 +291,7 @@ def section_lincov(args, study):
     t = time.perf_counter()
     lc, _ = deck_lincov(spec)
     lincov_s = time.perf_counter() - t
-    row(f"\nLinCov of the deck's dispersions (deck_lincov: prepare, resolve, compile, run) [s]",
+    row("\nLinCov of the deck's dispersions (deck_lincov: prepare, resolve, compile, run) [s]",
         f"{lincov_s:.1f}   (load {load()})")
     df = M.load_dataset(study["out"])
     df = df[df["status"] == 0]

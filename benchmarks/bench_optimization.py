@@ -32,7 +32,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared helpers beside this script
 
-import numpy as np  # noqa: E402
 
 import flightsim_jax  # noqa: E402,F401  (turns on float64)
 from flightsim_jax.mission.deck import load_deck  # noqa: E402

@@ -9,7 +9,6 @@ figure.
 """
 
 import dataclasses
-import os
 import sys
 import time
 from importlib import resources

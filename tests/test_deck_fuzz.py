@@ -145,7 +145,7 @@ def _deck_path(deck, path):
 
 def _generic(path):
     """The path with array indices as ``*``, slot inputs kept under ``inputs``: ``events[*].inputs.mass.stage``."""
-    return "".join(f"[*]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(path))
+    return "".join("[*]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(path))
 
 
 def _matches(pattern, generic):

@@ -22,7 +22,7 @@ import scipy.integrate
 import scipy.linalg
 
 from flightsim_jax import InputError
-from flightsim_jax._math.quaternion import euler321_from_quat, quat_conjugate, quat_multiply
+from flightsim_jax._math.quaternion import quat_multiply
 from flightsim_jax.executive.trajectory import run_mission
 from flightsim_jax.gnc import AttitudeAutopilot, pd_gains_for, rate_limited_lag
 from flightsim_jax.mission.build import build_mission

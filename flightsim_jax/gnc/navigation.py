@@ -52,7 +52,6 @@ Navigation errors (navigated minus true) are the outputs ``navigation_error.*``
 import dataclasses
 from typing import ClassVar, final
 
-import equinox as eqx
 import jax.numpy as jnp
 
 from .._checks import check_finite, check_positive, check_scalars, check_shape

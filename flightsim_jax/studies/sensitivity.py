@@ -183,7 +183,7 @@ def format_table(t: SensitivityTable, top=25) -> str:
     """The ranked table: input, deck value, and per output d/dx and the effect of a 1 % change."""
     head = f"{'rank':>4}  {'input (deck path)':<44}{'value':>14}" + "".join(
         f"{'d ' + o + '/dx':>34}{'1 % effect':>12}" for o in t.outputs)
-    lines = [f"outputs: " + ", ".join(f"{o} = {v:.6g}" for o, v in zip(t.outputs, t.output_values)),
+    lines = ["outputs: " + ", ".join(f"{o} = {v:.6g}" for o, v in zip(t.outputs, t.output_values)),
              f"resolved {len(t.paths)} inputs in {t.resolve_seconds:.1f} s; derivatives (compile + one reverse pass "
              f"per output) in {t.derivative_seconds:.1f} s", "", head, "-" * len(head)]
     eff = t.effect()
