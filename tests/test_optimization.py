@@ -124,8 +124,10 @@ def _problem(spec, **changes):
      r"optimization\.vary\[0\]: the bounds \[2400.0, None\] exclude the deck's value 2300.0"),
     (dict(objective=op.Objective((op.Term("delta_vv", "burn1"),))),
      r"optimization\.objective\.terms\[0\]\.quantity: unknown achieve quantity 'delta_vv'.*did you mean 'delta_v'"),
-    (dict(objective=op.Objective((op.Term("delta_v"),))),
-     r"optimization\.objective\.terms\[0\]\.event: 'delta_v' is a jump across an event"),
+    # (a jump at the end of flight is refused too, test_targeting.py's test_an_event_named_end_is_that_event: in
+    # this deck "end" is an event, which a jump may be taken at)
+    (dict(objective=op.Objective((op.Term("delta_v", "start"),))),
+     r"optimization\.objective\.terms\[0\]\.event: the first event \(start\) has no t⁻, so no jump 'delta_v'"),
     (dict(constraints=(op.Constraint("radius", 1.0, equal=R2, lower=R1),)),
      r"optimization\.constraint\[0\]: give either equal or lower/upper"),
     (dict(constraints=(op.Constraint("radius", 1.0),)), r"optimization\.constraint\[0\]\.equal: missing"),
