@@ -30,7 +30,8 @@ MODELS = {
                    "tabulated_rocket": prop.TabulatedRocketEngine,
                    "gimballed_rocket": prop.GimballedRocketEngine},
     "aerodynamics": {"null": aero.NullAerodynamics, "constant_drag": aero.ConstantDrag,
-                     "mach_table_drag": aero.MachTableDrag, "body_coefficients": aero.BodyCoefficients},
+                     "mach_table_drag": aero.MachTableDrag, "body_coefficients": aero.BodyCoefficients,
+                     "launch_vehicle": aero.LaunchVehicleAerodynamics},
     "mass": {"null": mass.NullMass, "rigid": mass.RigidMass, "variable": mass.VariableMass,
              "staged": mass.StagedMass},
     "tracking": {"null": radar.NullTracking, "ground_radar": radar.GroundRadar},  # stations: [[tracking.stations]]

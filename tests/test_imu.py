@@ -101,7 +101,7 @@ F_BODY = np.array([3.0, -1.0, 2.0])  # [N]: a constant body-axes force on the un
 class _Plant(AbstractAerodynamics):
     c: jnp.ndarray
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         return ForcesMoments(jnp.asarray(F_BODY), -self.c * air.w_air_body)
 
 

@@ -88,6 +88,7 @@ from flightsim_jax.vehicle import (
     BodyCoefficients,
     ConstantDrag,
     GimballedRocketEngine,
+    LaunchVehicleAerodynamics,
     MachTableDrag,
     NullAerodynamics,
     NullMass,
@@ -158,6 +159,14 @@ AERO_X = {
     "rho": a(0.4),
     "a": a(300.0),
 }
+
+
+def _aero_cg_call(aero, x):
+    atm = AtmosphereOut(x["rho"], jnp.zeros(()), jnp.zeros(()), x["a"])
+    return aero(air_data(x["v_air_body"], x["w_air_body"], atm), x["cg"])
+
+
+AERO_CG_X = {**AERO_X, "cg": a([-21.0, 0.03, -0.02])}  # [m], body axes from the nose: the CG moves as fuel burns
 
 
 def _propulsion_call(p, x):
@@ -316,6 +325,13 @@ REGISTRY = [
               cza=a(-4.5), clb=a(-0.09), clp=a(-0.4), clr=a(0.1), cm0=a(0.02), cma=a(-0.7), cmq=a(-8.0),
               cnb=a(0.11), cnp=a(-0.03), cnr=a(-0.2)),
           _aero_call, AERO_X),
+    Entry("aero-launchvehicle",  # Mach 0.84: between breakpoints of every table
+          LaunchVehicleAerodynamics(
+              cn_alpha=Table1D([0.0, 0.8, 1.2, 3.0], [2.8, 3.0, 3.6, 3.1], "cn_alpha"),
+              x_cp=Table1D([0.0, 0.8, 1.5, 3.0], [-12.0, -11.0, -13.0, -14.0], "x_cp"),
+              ca=Table1D([0.0, 0.7, 1.1, 3.0], [0.3, 0.35, 0.6, 0.4], "ca"), area=a(21.0), length=a(42.0),
+              cmq=a(-25.0)),
+          _aero_cg_call, AERO_CG_X),
     # propulsion
     Entry("propulsion-null", NullPropulsion(), _propulsion_call, PROPULSION_X),
     Entry("propulsion-rocket",
@@ -781,6 +797,43 @@ def test_body_coefficients_roll_damping_and_pitch_stiffness():
     np.testing.assert_allclose(out.moment_body[1], qbar * S * c * (-0.7) * alpha, rtol=1e-13)
     np.testing.assert_allclose(out.force_body, [0.0, 0.0, qbar * S * (-4.5) * alpha], rtol=1e-13, atol=1e-9)
     np.testing.assert_allclose(np.asarray(out.moment_body)[[0, 2]], [0.0, 0.0], atol=1e-12)
+
+
+def test_launch_vehicle_aerodynamics_against_a_hand_computation():
+    """:class:`LaunchVehicleAerodynamics` against the hand computation (tables interpolated with ``np.interp``):
+    pitch plane at alpha = 4 deg, Mach 1.0: axial ``-qbar S C_A``, normal ``N = qbar S C_Na sin(alpha)`` toward -z,
+    moment ``N (x_cp - x_cg)`` about each of two CGs (the full and the burnt-out vehicle's: the moment follows the
+    CG), nose-up with the centre of pressure ahead of the CG; the total angle of attack of a combined alpha/beta
+    crossflow; pitch and yaw damping ``qbar S l^2 C_mq (q, r) / (2V)`` against the rates. Measured: 1e-16 relative."""
+    mach_bp, S, l, cmq = [0.0, 0.8, 1.2, 3.0], 21.0, 42.0, -25.0
+    cna, xcp, ca = [2.8, 3.0, 3.6, 3.1], [-12.0, -11.0, -13.0, -14.0], [0.3, 0.35, 0.6, 0.4]
+    aero = LaunchVehicleAerodynamics(Table1D(mach_bp, cna), Table1D(mach_bp, xcp), Table1D(mach_bp, ca), a(S), a(l),
+                                     a(cmq))
+    call = jax.jit(lambda v, w, cg: aero(_air(v, w, 0.3, 300.0), cg))
+    V, alpha = 300.0, math.radians(4.0)
+    qbar = 0.5 * 0.3 * V**2
+    c_na, x_cp, c_a = (np.interp(1.0, mach_bp, t) for t in (cna, xcp, ca))
+    N = qbar * S * c_na * math.sin(alpha)
+    for x_cg in (-21.0, -24.5):
+        out = call(a([V * math.cos(alpha), 0.0, V * math.sin(alpha)]), a(np.zeros(3)), a([x_cg, 0.0, 0.0]))
+        np.testing.assert_allclose(out.force_body, [-qbar * S * c_a, 0.0, -N], rtol=1e-15, atol=1e-9)
+        np.testing.assert_allclose(out.moment_body, [0.0, N * (x_cp - x_cg), 0.0], rtol=1e-15, atol=1e-9)
+        assert float(out.moment_body[1]) > 0  # centre of pressure ahead of the CG: statically unstable
+    # total angle of attack: crossflow (v, w), |N| = qbar S C_Na sin(alpha_t), against the crossflow
+    vel = np.array([280.0, -60.0, 90.0])
+    out = call(a(vel), a(np.zeros(3)), a([-21.0, 0.0, 0.0]))
+    Vt = np.linalg.norm(vel)
+    q_t, c_na_t, x_cp_t = 0.5 * 0.3 * Vt**2, np.interp(Vt / 300.0, mach_bp, cna), np.interp(Vt / 300.0, mach_bp, xcp)
+    sin_at = math.sin(math.acos(vel[0] / Vt))
+    normal = -q_t * S * c_na_t * sin_at * vel[1:] / np.linalg.norm(vel[1:])
+    np.testing.assert_allclose(out.force_body[1:], normal, rtol=1e-14)
+    np.testing.assert_allclose(out.moment_body, np.cross([x_cp_t + 21.0, 0.0, 0.0], out.force_body), rtol=1e-14)
+    # damping alone (alpha = 0): opposes the pitch and yaw rates
+    w = np.array([0.3, 0.05, -0.02])
+    out = call(a([V, 0.0, 0.0]), a(w), a([-21.0, 0.0, 0.0]))
+    np.testing.assert_allclose(out.moment_body, [0.0, qbar * S * l**2 * cmq * w[1] / (2 * V),
+                                                 qbar * S * l**2 * cmq * w[2] / (2 * V)], rtol=1e-15)
+    assert float(out.moment_body[1]) < 0 < float(out.moment_body[2])
 
 
 def test_staged_mass_three_stage_arithmetic():

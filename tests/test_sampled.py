@@ -35,7 +35,7 @@ class RateDamping(AbstractAerodynamics):
 
     c: jnp.ndarray
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         return ForcesMoments(jnp.zeros(3), -self.c * air.w_air_body)
 
 

@@ -237,7 +237,7 @@ def evaluate(t, y: State, models: Models):
     v_air_eci = v_rel_eci - eci_from_ecef(earth, t, c_ned_ecef.T @ wind_ned)
     w_air_body = y.w - rotate_inverse(q_att, w_earth)
     air = air_data(rotate_inverse(q_att, v_air_eci), w_air_body, atm)
-    aero = models.aerodynamics(air)
+    aero = models.aerodynamics(air, mass_props.cg)
     # 7b. tracking: ground stations observe the vehicle (Earth-fixed position and Earth-relative velocity)
     tracking = models.tracking(r_ecef, ecef_from_eci(earth, t, v_rel_eci), earth)
     # 8. kinematics

@@ -12,6 +12,7 @@ from ._base import (
 from .aerodynamics import (
     BodyCoefficients as BodyCoefficients,
     ConstantDrag as ConstantDrag,
+    LaunchVehicleAerodynamics as LaunchVehicleAerodynamics,
     MachTableDrag as MachTableDrag,
     NullAerodynamics as NullAerodynamics,
 )

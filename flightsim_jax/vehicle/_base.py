@@ -77,5 +77,7 @@ class AbstractAerodynamics(eqx.Module):
     """Aerodynamic forces and moments."""
 
     @abc.abstractmethod
-    def __call__(self, air: AirData) -> ForcesMoments:
-        """Force and moment for the given air data."""
+    def __call__(self, air: AirData, cg=None) -> ForcesMoments:
+        """Force and moment about the CG for the given air data; ``cg``: the centre of mass [m], body axes from the
+        body reference point (``MassProperties.cg``), for models whose moment reference is a fixed point on the body
+        (``None``: the reference point)."""

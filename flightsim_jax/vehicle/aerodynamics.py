@@ -1,5 +1,6 @@
-"""Aerodynamics models: none, constant drag coefficient, drag tabulated against Mach, and body-axis
-force and moment coefficients with damping derivatives (6DOF).
+"""Aerodynamics models: none, constant drag coefficient, drag tabulated against Mach, body-axis force and moment
+coefficients with damping derivatives (6DOF), and the axisymmetric launch vehicle of tabulated normal-force slope,
+centre of pressure and axial force (6DOF, moments about the moving centre of mass).
 
 All act on the velocity relative to the air (the rotating atmosphere plus wind), ``AirData``.
 Drag ``D = qbar S C_D`` opposes the air-relative velocity. Coefficient conventions follow Stevens, Lewis
@@ -13,7 +14,7 @@ from typing import final
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._checks import check_positive, check_scalars
+from .._checks import check_finite, check_positive, check_scalars, check_shape
 from .._math.interp import Table1D
 from .._math.quaternion import safe_unit
 from ._base import AbstractAerodynamics, AirData, ForcesMoments
@@ -32,7 +33,7 @@ def drag_force(air: AirData, cd, area):
 class NullAerodynamics(AbstractAerodynamics):
     """Unity transfer: no aerodynamic force or moment."""
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         return ForcesMoments(jnp.zeros(3), jnp.zeros(3))
 
 
@@ -48,7 +49,7 @@ class ConstantDrag(AbstractAerodynamics):
         check_positive("ConstantDrag.cd", self.cd, allow_zero=True)
         check_positive("ConstantDrag.area", self.area)
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         return ForcesMoments(drag_force(air, self.cd, self.area), jnp.zeros(3))
 
 
@@ -64,7 +65,7 @@ class MachTableDrag(AbstractAerodynamics):
         check_positive("MachTableDrag.area", self.area)
         check_positive("MachTableDrag.cd.values", self.cd.values, allow_zero=True)
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         return ForcesMoments(drag_force(air, self.cd(air.mach), self.area), jnp.zeros(3))
 
 
@@ -101,7 +102,7 @@ class BodyCoefficients(AbstractAerodynamics):
         check_positive("BodyCoefficients.span", self.span)
         check_positive("BodyCoefficients.chord", self.chord)
 
-    def __call__(self, air):
+    def __call__(self, air, cg=None):
         v = jnp.maximum(air.airspeed, 1e-6)
         p, q, r = air.w_air_body[0], air.w_air_body[1], air.w_air_body[2]
         ph, qh, rh = p * self.span / (2 * v), q * self.chord / (2 * v), r * self.span / (2 * v)
@@ -115,4 +116,68 @@ class BodyCoefficients(AbstractAerodynamics):
         qs = air.dynamic_pressure * self.area
         force = qs * jnp.stack([cx, cy, cz])
         moment = qs * jnp.stack([self.span * cl, self.chord * cm, self.span * cn])
+        return ForcesMoments(force, moment)
+
+
+def _mach_table(field, table):
+    """A table against Mach: breakpoints >= 0 (Table1D checked they increase), one finite value per breakpoint."""
+    check_positive(f"{field}.breakpoints", table.breakpoints, allow_zero=True)
+    check_shape(f"{field}.values", table.values, (-1,))
+    check_finite(f"{field}.values", table.values)
+
+
+@final
+class LaunchVehicleAerodynamics(AbstractAerodynamics):
+    """Axisymmetric launch vehicle (6DOF): axial and normal force from tabulated coefficients, acting at the centre of
+    pressure, and pitch/yaw damping, with moments about the current centre of mass.
+
+    Body axes: x along the vehicle axis toward the nose; positions are body-x stations [m] from the body reference
+    point (the one engine positions and ``MassProperties.cg`` are measured from; negative aft of it when it is the
+    nose). From the air-relative velocity ``(u, v, w)`` (winds included, :class:`AirData`), airspeed ``V``, Mach
+    ``M`` and dynamic pressure ``qbar``:
+
+    - axial force ``X = -qbar S C_A(M)``;
+    - normal force in the crossflow plane, against the crossflow ``(v, w)``: ``(Y, Z) = -qbar S C_Nα(M) (v, w) / V``,
+      i.e. ``|N| = qbar S C_Nα sin α_t`` at the total angle of attack ``α_t = acos(u / V)`` (the linear
+      slender-body range, where ``sin α_t ≈ α_t``; smooth through ``α_t = 0``, where the direction of a ``C_Nα α_t``
+      law is undefined), pointing away from the side the air comes from;
+    - both act at the centre of pressure ``r_cp = (x_cp(M), 0, 0)``: moment ``(r_cp - cg) x F`` about the CG; for a
+      CG on the axis, ``M_y = -(x_cp - x_cg) Z = N (x_cp - x_cg)`` in the pitch plane: nose-up at positive α for a
+      centre of pressure ahead of the CG (the static instability a TVC autopilot holds);
+    - pitch and yaw damping ``(M_y, M_z) += qbar S l C_mq (q, r) l / (2V)`` (``C_mq < 0`` damps), ``(q, r)`` the
+      body rate relative to the air [rad/s]; no roll moment (axisymmetric).
+
+    ``S`` (``area`` [m^2]) and ``l`` (``length`` [m]) are the reference area and length the coefficients are made
+    non-dimensional with. Tables are linear in Mach, held beyond their ends (Mach 0 in vacuum, where ``qbar = 0``).
+    References: Zipfel, *Modeling and Simulation of Aerospace Vehicle Dynamics*, 2nd ed., sections 9.2 and 13.3
+    (missile aerodynamics in aeroballistic axes, the total angle of attack); Greensite, *Analysis and Design of
+    Space Vehicle Flight Control Systems*, 1970, ch. 5 (the rigid launch vehicle's ``N_α``, ``x_cp`` and ``C_mq``).
+    """
+
+    cn_alpha: Table1D  # Mach [-] -> normal-force slope C_Nα [1/rad]
+    x_cp: Table1D  # Mach [-] -> centre-of-pressure station [m], body x from the reference point
+    ca: Table1D  # Mach [-] -> axial-force coefficient C_A [-] (positive: aftward force)
+    area: jnp.ndarray  # reference area S [m^2]
+    length: jnp.ndarray  # reference length l [m]
+    cmq: jnp.ndarray = _zero()  # pitch/yaw damping derivative C_mq [1/rad], per unit q l / (2V)
+
+    def __check_init__(self):
+        check_scalars(self, "area", "length", "cmq")
+        check_positive("LaunchVehicleAerodynamics.area", self.area)
+        check_positive("LaunchVehicleAerodynamics.length", self.length)
+        check_finite("LaunchVehicleAerodynamics.cmq", self.cmq)
+        for name in ("cn_alpha", "x_cp", "ca"):
+            _mach_table(f"LaunchVehicleAerodynamics.{name}", getattr(self, name))
+        check_positive("LaunchVehicleAerodynamics.cn_alpha.values", self.cn_alpha.values, allow_zero=True)
+        check_positive("LaunchVehicleAerodynamics.ca.values", self.ca.values, allow_zero=True)
+
+    def __call__(self, air, cg=None):
+        cg = jnp.zeros(3) if cg is None else cg
+        v = jnp.maximum(air.airspeed, 1e-6)
+        qs = air.dynamic_pressure * self.area
+        cross = air.v_air_body[1:] / v  # (v, w) / V = sin(α_t) (unit crossflow direction)
+        force = jnp.concatenate([(-qs * self.ca(air.mach))[None], -qs * self.cn_alpha(air.mach) * cross])
+        arm = jnp.stack([self.x_cp(air.mach), 0.0, 0.0]) - cg
+        damping = qs * self.length**2 * self.cmq / (2.0 * v) * air.w_air_body[1:]
+        moment = jnp.cross(arm, force) + jnp.concatenate([jnp.zeros(1), damping])
         return ForcesMoments(force, moment)
