@@ -38,6 +38,8 @@ class Layout(eqx.Module):
     sampled_slots: tuple = eqx.field(static=True, default=())  # slots holding a sampled-data model (DESIGN 8);
     # empty: every phase is one solve (trajectory._phase_solve), else interval by interval (executive.sampled)
     max_intervals: int = eqx.field(static=True, default=0)  # sample-interval budget of each phase
+    interval_saves: int = eqx.field(static=True, default=0)  # output-grid points one sample interval saves (>= 2
+    # with an output grid; an interval that would span more ends at the last of them: executive.sampled)
 
 
 class Program(eqx.Module):

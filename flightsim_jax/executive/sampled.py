@@ -18,7 +18,11 @@ the phase loop, at time ``t``:
    ``fold_in(fold_in(program.key, slot), k)``, and counts ``k + 1``;
 2. one ``diffeqsolve`` of the continuous state from ``t`` to ``min(next sample instant, t_max)``, the discrete
    states held (passed as arguments: they are not integrated, and do not enter the step-size control), ended
-   early by the phase's event criterion, root-found exactly as in a single-solve phase.
+   early by the phase's event criterion, root-found exactly as in a single-solve phase. It saves the output-grid
+   points from ``t`` on, at most ``Layout.interval_saves`` of them (those of an interval twice the deck's longest
+   period), and writes them into the phase's grid states: the cost of an interval does not grow with the grid.
+   An interval that would span more grid points (a period dispersed to more than twice the deck's) ends at the
+   last of them, a boundary that is no sample instant: the next iteration samples nothing and goes on.
 
 The loop ends when the event fires, ``t_max`` is reached, an interval solve fails, or the interval budget
 ``Layout.max_intervals`` is spent (reported as the phase's step budget exceeded). It is
@@ -112,6 +116,7 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
     t_end = jnp.where(skip, t, program.t_max)
     saves = tr._saves_history(program)
     grid = program.grid
+    n_grid, n_saves = grid.shape[0], max(lay.interval_saves, 2)
     solver = SOLVERS[lay.solver]()
     controller = (diffrax.ConstantStepSize() if lay.fixed_step is not None
                   else diffrax.PIDController(rtol=lay.rtol, atol=lay.atol))
@@ -132,8 +137,12 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
         # 2. the continuous state to the next sample instant (or the event)
         t1 = jnp.minimum(jnp.min(jnp.stack(list(_next_instants(slots, y, models).values()))), t_end)
         subs = [diffrax.SubSaveAt(t1=True)]
-        if saves:
-            subs.append(diffrax.SubSaveAt(ts=jnp.clip(grid, t, t1)))
+        if saves:  # the grid points from t on, at most n_saves of them (an interval spanning more ends at the last)
+            idx = jnp.searchsorted(grid, t, side="left") + jnp.arange(n_saves)
+            t_idx = grid[jnp.minimum(idx, n_grid - 1)]
+            beyond = idx[-1] + 1 < n_grid
+            t1 = jnp.where(beyond & (grid[jnp.minimum(idx[-1] + 1, n_grid - 1)] <= t1), jnp.minimum(t1, t_idx[-1]), t1)
+            subs.append(diffrax.SubSaveAt(ts=jnp.clip(t_idx, t, t1)))
         dt0 = lay.fixed_step if lay.fixed_step is not None else jnp.minimum(tr.INITIAL_STEP, t1 - t)
         sol = diffrax.diffeqsolve(
             term, solver, t, t1, dt0, _continuous(y), args=(models, discrete, monitored, ref_values, ref_set),
@@ -143,11 +152,13 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
         t_new = sol.ts[0][-1]
         y_new = _with_discrete(jax.tree.map(lambda a: a[-1], sol.ys[0]), discrete)
         if saves:
-            here = (grid >= t) & (grid <= t_new)
-            grid_states = _with_discrete(sol.ys[1], jax.tree.map(lambda a: jnp.broadcast_to(a, grid.shape + a.shape),
+            here = (idx < n_grid) & (t_idx >= t) & (t_idx <= t_new)
+            grid_states = _with_discrete(sol.ys[1], jax.tree.map(lambda a: jnp.broadcast_to(a, idx.shape + a.shape),
                                                                  discrete))
-            states = jax.tree.map(lambda a, b: jnp.where(here.reshape(here.shape + (1,) * (b.ndim - 1)), a, b),
-                                  grid_states, states)
+            states = jax.tree.map(
+                lambda a, b: b.at[idx].set(jnp.where(here.reshape(here.shape + (1,) * (b.ndim - 1)), a,
+                                                     b[jnp.minimum(idx, n_grid - 1)]), mode="drop"),
+                grid_states, states)
         stop = (sol.result != diffrax.RESULTS.successful) | (t_new >= t_end)
         return t_new, y_new, sol.result, (steps + sol.stats["num_steps"]).astype(steps.dtype), n + 1, states, stop
 

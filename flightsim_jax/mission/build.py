@@ -480,9 +480,19 @@ def _data_region(events, sel: _Selection):
                          "before the event; use 'launch' at the first event")
 
     def stack(trees):  # stacked in NumPy, one device array per leaf (eager jnp.stack per leaf costs ~0.2 s)
+        trees = [_table_names_of(trees[0], t) for t in trees]
         return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
 
     return stack(per_event_models), stack(per_event_mask), stack(per_event_code), per_event_models[0]
+
+
+def _table_names_of(first, tree):
+    """``tree`` with each table (:class:`Table1D`) named as in ``first``: a table's name is static structure (for
+    its error messages), so a table parameter that a later event sets from another named table (``x_cp =
+    "x_cp_core"`` after ``"x_cp_launch"``) would otherwise stack as a different pytree."""
+    is_table = lambda x: isinstance(x, Table1D)  # noqa: E731
+    return jax.tree.map(lambda a, b: jax.tree.unflatten(jax.tree.structure(a), jax.tree.leaves(b)) if is_table(a) else b,
+                        first, tree, is_leaf=is_table)
 
 
 def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_running):
@@ -552,10 +562,12 @@ def initial_state_of(initial: dict, models0):
 
 
 def _sampled_slots(spec, events, sel: _Selection, table):
-    """The slots holding a sampled-data model (DESIGN 8) and the sample-interval budget of a phase:
-    ``((slots), max_intervals)``. A sampled model is selected at the first event and stays (its parameters, the
-    period among them, may change at events): its discrete state lives in the state from the start."""
-    slots, min_period = [], np.inf
+    """The slots holding a sampled-data model (DESIGN 8), the sample-interval budget of a phase and the output-grid
+    points one interval saves: ``((slots), max_intervals, interval_saves)``. A sampled model is selected at the
+    first event and stays (its parameters, the period among them, may change at events): its discrete state lives in
+    the state from the start. ``interval_saves``: the grid points an interval of twice the longest period the deck
+    gives spans (``Layout.interval_saves``; an interval is at most the shortest period in force)."""
+    slots, min_period, max_period = [], np.inf, 0.0
     for slot in SLOTS:
         names = sel.candidates[slot]
         if not any(is_sampled_class(MODELS[slot][n]) for n in names):
@@ -567,14 +579,16 @@ def _sampled_slots(spec, events, sel: _Selection, table):
                              "at the first event and keep it; its parameters may change)")
         slots.append(slot)
         min_period = min(min_period, float(np.min(np.asarray(getattr(table, slot).period))))
+        max_period = max(max_period, float(np.max(np.asarray(getattr(table, slot).period))))
     if not slots:
-        return (), 0
+        return (), 0, 0
     span = float(spec.solver.t_max) - float(spec.initial.get("t0", 0.0))
     budget = int(np.ceil(span / min_period)) + 2
     if budget > MAX_INTERVALS:
         raise deck_error("solver.t_max", f"{span:g} s of flight at the shortest sample period {min_period:g} s is "
                          f"{budget} sample intervals (at most {MAX_INTERVALS}); shorten t_max or lengthen the period")
-    return tuple(slots), budget
+    saves = int(np.ceil(2.0 * max_period / float(spec.output.dt))) + 1 if spec.output.dt > 0 else 0
+    return tuple(slots), budget, saves
 
 
 def _check_requirements(events, sel: _Selection):
@@ -594,7 +608,7 @@ MAX_INTERVALS = 10_000_000
 """The most sample intervals a phase may hold (the static bound of the sampled-phase loop)."""
 
 
-def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 0), extra_outputs=()):
+def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 0, 0), extra_outputs=()):
     """Every criterion's quantity checked against the quantities the models provide (the rest of each
     criterion was checked by :func:`_check_plain_fields`) and laid out, with the output requests and solver settings, in the static :class:`Layout`."""
     available = _available_quantities(models0, y0)
@@ -618,7 +632,7 @@ def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 
         solver=s.solver, rtol=float(s.rtol), atol=float(s.atol), max_steps=int(s.max_steps),
         min_altitude=None if s.min_altitude is None else float(s.min_altitude),
         fixed_step=None if s.fixed_step is None else float(s.fixed_step),
-        sampled_slots=sampled[0], max_intervals=sampled[1],
+        sampled_slots=sampled[0], max_intervals=sampled[1], interval_saves=sampled[2],
     )
     return layout, jnp.asarray(targets, dtype=float), jnp.asarray(scales, dtype=float)
 
