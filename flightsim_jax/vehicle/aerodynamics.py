@@ -13,8 +13,9 @@ from typing import final
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
-from .._checks import check_finite, check_positive, check_scalars, check_shape
+from .._checks import check_finite, check_positive, check_scalars, check_shape, fail, is_concrete
 from .._math.interp import Table1D
 from .._math.quaternion import safe_unit
 from ._base import AbstractAerodynamics, AirData, ForcesMoments
@@ -119,11 +120,18 @@ class BodyCoefficients(AbstractAerodynamics):
         return ForcesMoments(force, moment)
 
 
-def _mach_table(field, table):
-    """A table against Mach: breakpoints >= 0 (Table1D checked they increase), one finite value per breakpoint."""
-    check_positive(f"{field}.breakpoints", table.breakpoints, allow_zero=True)
+def _mach_table(field, table, nonnegative=False):
+    """A table against Mach: breakpoints >= 0 (Table1D checked that they increase), one finite value per breakpoint
+    (>= 0 with ``nonnegative``)."""
     check_shape(f"{field}.values", table.values, (-1,))
     check_finite(f"{field}.values", table.values)
+    if not (is_concrete(table.breakpoints) and is_concrete(table.values)):
+        return
+    bp, values = np.asarray(table.breakpoints), np.asarray(table.values)
+    if np.any(bp < 0):
+        fail(field, f"Mach breakpoints must be >= 0 (got {bp.tolist()})")
+    if nonnegative and np.any(values < 0):
+        fail(field, f"values must be >= 0 (got {values.tolist()})")
 
 
 @final
@@ -167,9 +175,7 @@ class LaunchVehicleAerodynamics(AbstractAerodynamics):
         check_positive("LaunchVehicleAerodynamics.length", self.length)
         check_finite("LaunchVehicleAerodynamics.cmq", self.cmq)
         for name in ("cn_alpha", "x_cp", "ca"):
-            _mach_table(f"LaunchVehicleAerodynamics.{name}", getattr(self, name))
-        check_positive("LaunchVehicleAerodynamics.cn_alpha.values", self.cn_alpha.values, allow_zero=True)
-        check_positive("LaunchVehicleAerodynamics.ca.values", self.ca.values, allow_zero=True)
+            _mach_table(f"LaunchVehicleAerodynamics.{name}", getattr(self, name), nonnegative=name != "x_cp")
 
     def __call__(self, air, cg=None):
         cg = jnp.zeros(3) if cg is None else cg
