@@ -56,6 +56,7 @@ SLOWEST_FIRST = (
     "test_deck_fuzz.py",
     "test_dispersions.py",
     "test_radar.py",
+    "test_six_dof.py",
     "test_tvc.py",
     "test_analytic.py",
     "test_ascent_guidance.py",
