@@ -124,8 +124,9 @@ def summary(program, result) -> dict:
 
 
 def write_figures(out_dir, program, result) -> list[Path]:
-    """PNG figures: altitude, speed, mass and dynamic pressure against time; ground track. Needs the
-    ``plot`` extra (matplotlib); returns the files written."""
+    """PNG figures: altitude, speed, mass and dynamic pressure against time; ground track; with the
+    :data:`GNC_QUANTITIES` logged (a 6DOF flight with autopilot and navigation), attitude error, gimbal angles, angle of
+    attack and navigation error (``gnc.png``). Needs the ``plot`` extra (matplotlib); returns the files written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -179,7 +180,71 @@ def write_figures(out_dir, program, result) -> list[Path]:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     files.append(p)
+    if all(k in h for k in GNC_QUANTITIES):
+        files.append(_gnc_figure(Path(out_dir), program, res, keep, plt))
     return files
+
+
+GNC_QUANTITIES = ("q_eci_body", "guidance.q_eci_body", "control.gimbal", "air.alpha", "air.beta", "air.v_air_body",
+                  "navigation_error.position_norm", "navigation_error.velocity_norm", "navigation_error.attitude_angle")
+"""Output quantities of a 6DOF flight with an autopilot and navigation; a deck that logs them all gets the flight
+control figure (``gnc.png``) beside the time histories."""
+
+
+def attitude_error_angle(q_eci_body, q_eci_cmd):
+    """Angle [rad] of the rotation from the acting attitude to the commanded one, (n,) from (n, 4) scalar-first unit
+    quaternions: ``2 atan2(|v|, |s|)`` of ``conj(q_body) q_cmd = (s, v)`` (the shorter way round)."""
+    s1, v1 = q_eci_body[:, 0], -q_eci_body[:, 1:]
+    s2, v2 = q_eci_cmd[:, 0], q_eci_cmd[:, 1:]
+    s = s1 * s2 - np.sum(v1 * v2, axis=1)
+    v = s1[:, None] * v2 + s2[:, None] * v1 + np.cross(v1, v2)
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(s))
+
+
+def _gnc_figure(out_dir, program, res, keep, plt):
+    """Attitude error (true attitude against guidance's command, and the navigated against the true), gimbal angles
+    (with the actuators' position limits), angle of attack and sideslip (and the total angle of attack of the
+    air-relative velocity), navigation position and velocity errors, against time; events as grey lines."""
+    t = np.asarray(res.grid)[keep]
+    h = {k: np.asarray(res.history[k])[keep] for k in GNC_QUANTITIES}
+    v = h["air.v_air_body"]
+    speed = np.linalg.norm(v, axis=1)
+    alpha_total = np.arccos(np.clip(v[:, 0] / np.where(speed > 0, speed, 1.0), -1.0, 1.0))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    ax = axes[0, 0]
+    ax.plot(t, np.rad2deg(attitude_error_angle(h["q_eci_body"], h["guidance.q_eci_body"])), label="true vs command")
+    ax.plot(t, np.rad2deg(h["navigation_error.attitude_angle"]), label="navigated vs true")
+    ax.set_ylabel("attitude error [deg]")
+    ax = axes[0, 1]
+    ax.plot(t, np.rad2deg(h["control.gimbal"][:, 0]), label="pitch")
+    ax.plot(t, np.rad2deg(h["control.gimbal"][:, 1]), label="yaw")
+    limits = getattr(program.models.control, "position_limits", None)
+    if limits is not None:
+        for lim in np.rad2deg(np.asarray(limits)):
+            ax.axhline(lim, color="r", ls="--", lw=0.8)
+    ax.set_ylabel("gimbal angle [deg]")
+    ax = axes[1, 0]
+    ax.plot(t, np.rad2deg(h["air.alpha"]), label="alpha")
+    ax.plot(t, np.rad2deg(h["air.beta"]), label="beta")
+    ax.plot(t, np.rad2deg(alpha_total), label="total")
+    ax.set_ylabel("angle of attack [deg]")
+    ax = axes[1, 1]
+    ax.plot(t, h["navigation_error.position_norm"], label="position [m]")
+    ax.plot(t, h["navigation_error.velocity_norm"], label="velocity [m/s]")
+    ax.set_ylabel("navigation error")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        for r in event_rows(program, res):
+            ax.axvline(r["time"], color="0.7", lw=0.6)
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle("flight control and navigation")
+    fig.tight_layout()
+    p = out_dir / "gnc.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
 
 
 _TRACKING_UNITS = {"time": ("time_s", 1.0), "visible": ("visible", 1.0), "range": ("range_m", 1.0),
