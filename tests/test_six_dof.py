@@ -127,16 +127,29 @@ def test_attitude_error_below_2_deg_through_max_q_with_the_wind(flown):
     assert np.linalg.norm(h["wind_ned"][window], axis=1).max() > 60.0
 
 
-def test_gimbal_angles_within_the_actuator_limits(flown):
-    """Both gimbal angles within +-0.17 rad (exactly: the actuator's closed form clips), and their rate between grid
-    points within 0.085 rad/s. Measured: 1.96 deg (0.034 rad) at most, at maximum dynamic pressure, and 0.070 rad/s:
-    this flight does not reach the position limit (``test_tvc.py`` drives an actuator to both limits). The nozzles do
-    move: asserted > 0.65 deg."""
+def test_gimbal_angles_are_the_j246_actuators_response_within_the_limits(flown):
+    """Both gimbal angles within +-0.17 rad (exactly), the held commands too, and each logged angle the J246 actuator's
+    response (60 1/s lag, 0.085 rad/s rate limit; a NumPy closed form here: a ramp at the rate limit, then the
+    exponential) from its position at the last sample toward the held command, at grid points 0-15 ms after a
+    sample. Measured: 8.5e-22 rad at most (bit for bit at 81 % of the values); asserted: 1e-17 rad. The angles reach
+    1.96 deg (0.034 rad), at maximum dynamic pressure: this flight does not reach the position limit (``test_tvc.py``
+    drives an actuator to both); one grid point (measured) falls in a rate-limited ramp, where a missing rate limit
+    shows."""
     t, h = _history(flown)
-    g = h["control.gimbal"]
-    assert np.abs(g).max() <= POSITION_LIMIT
-    assert np.abs(np.diff(g, axis=0) / np.diff(t)[:, None]).max() <= RATE_LIMIT
+    g, d0, cmd, t_k = (h[k] for k in ("control.gimbal", "discrete.control.delta", "discrete.control.delta_cmd",
+                                      "discrete.control.t_k"))
+    assert np.abs(g).max() <= POSITION_LIMIT and np.abs(cmd).max() <= POSITION_LIMIT
+    lag, dt = 60.0, (t - t_k)[:, None]
+    e0 = cmd - d0
+    threshold = RATE_LIMIT / lag
+    t_ramp = np.maximum(np.abs(e0) - threshold, 0.0) / RATE_LIMIT
+    ramp = d0 + np.sign(e0) * RATE_LIMIT * np.minimum(dt, t_ramp)
+    decay = cmd - np.clip(e0, -threshold, threshold) * np.exp(-lag * np.maximum(dt - t_ramp, 0.0))
+    want = np.where(dt <= t_ramp, ramp, decay)
+    np.testing.assert_allclose(g, want, rtol=0, atol=1e-17)
     assert np.degrees(np.abs(g).max()) > 0.65
+    assert np.sum(dt > 0) > 0.7 * len(t)  # most grid points between samples
+    assert np.sum((dt > 0) & (dt < t_ramp)) >= 1  # one (measured) in a rate-limited ramp
 
 
 def test_aerodynamic_force_and_moment_in_flight_about_the_moving_cg(spec, program, flown):
