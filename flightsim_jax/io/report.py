@@ -224,14 +224,17 @@ def _gnc_figure(out_dir, program, res, keep, plt):
             ax.axhline(lim, color="r", ls="--", lw=0.8)
     ax.set_ylabel("gimbal angle [deg]")
     ax = axes[1, 0]
-    ax.plot(t, np.rad2deg(h["air.alpha"]), label="alpha")
-    ax.plot(t, np.rad2deg(h["air.beta"]), label="beta")
-    ax.plot(t, np.rad2deg(alpha_total), label="total")
-    ax.set_ylabel("angle of attack [deg]")
+    flying = np.where(speed > 50.0, 1.0, np.nan)  # on the pad the wind alone sets the angles (up to 90 deg)
+    ax.plot(t, np.rad2deg(h["air.alpha"]) * flying, label="alpha")
+    ax.plot(t, np.rad2deg(h["air.beta"]) * flying, label="beta")
+    ax.plot(t, np.rad2deg(alpha_total) * flying, label="total")
+    ax.set_ylabel("angle of attack [deg] (airspeed > 50 m/s)")
     ax = axes[1, 1]
     ax.plot(t, h["navigation_error.position_norm"], label="position [m]")
-    ax.plot(t, h["navigation_error.velocity_norm"], label="velocity [m/s]")
-    ax.set_ylabel("navigation error")
+    ax.set_ylabel("navigation position error [m]")
+    twin = ax.twinx()
+    twin.plot(t, h["navigation_error.velocity_norm"], color="C1", label="velocity [m/s]")
+    twin.set_ylabel("navigation velocity error [m/s]")
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
