@@ -221,14 +221,14 @@ def test_deck_gains_are_pd_gains_for_the_decks_vehicle(spec):
 def test_run_writes_the_event_table_and_the_flight_control_figures(program, flown, tmp_path):
     """What ``flightsim run four_stage_6dof.toml --out DIR`` writes (:func:`write_all`): the event log, history,
     summary and figures, among them ``gnc.png`` (attitude error, gimbal angles, angle of attack, navigation error);
-    its attitude error is this file's independent computation (measured: equal to 1e-16 rad)."""
+    its attitude error is this file's independent computation (measured: identical; asserted: 1e-15 rad)."""
     pytest.importorskip("matplotlib")
     files = {p.name for p in write_all(tmp_path, program, flown)}
     assert {"events.csv", "history.csv", "summary.json", "time_history.png", "ground_track.png", "gnc.png"} <= files
     assert (tmp_path / "gnc.png").stat().st_size > 10_000
     _, h = _history(flown)
     q, q_cmd = h["q_eci_body"], h["guidance.q_eci_body"]
-    np.testing.assert_allclose(attitude_error_angle(q, q_cmd), _attitude_error_angle(q, q_cmd), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(attitude_error_angle(q, q_cmd), _attitude_error_angle(q, q_cmd), rtol=0, atol=1e-15)
 
 
 # --- bad input, refused before any compile --------------------------------------------------------------------
