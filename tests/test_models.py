@@ -804,7 +804,8 @@ def test_launch_vehicle_aerodynamics_against_a_hand_computation():
     pitch plane at alpha = 4 deg, Mach 1.0: axial ``-qbar S C_A``, normal ``N = qbar S C_Na sin(alpha)`` toward -z,
     moment ``N (x_cp - x_cg)`` about each of two CGs (the full and the burnt-out vehicle's: the moment follows the
     CG), nose-up with the centre of pressure ahead of the CG; the total angle of attack of a combined alpha/beta
-    crossflow; pitch and yaw damping ``qbar S l^2 C_mq (q, r) / (2V)`` against the rates. Measured: 1e-16 relative."""
+    crossflow; pitch and yaw damping ``qbar S l^2 C_mq (q, r) / (2V)`` against the rates. Measured: 2.2e-16 relative at
+    most (most values exact); asserted: 1e-15."""
     mach_bp, S, l, cmq = [0.0, 0.8, 1.2, 3.0], 21.0, 42.0, -25.0
     cna, xcp, ca = [2.8, 3.0, 3.6, 3.1], [-12.0, -11.0, -13.0, -14.0], [0.3, 0.35, 0.6, 0.4]
     aero = LaunchVehicleAerodynamics(Table1D(mach_bp, cna), Table1D(mach_bp, xcp), Table1D(mach_bp, ca), a(S), a(l),
@@ -826,8 +827,8 @@ def test_launch_vehicle_aerodynamics_against_a_hand_computation():
     q_t, c_na_t, x_cp_t = 0.5 * 0.3 * Vt**2, np.interp(Vt / 300.0, mach_bp, cna), np.interp(Vt / 300.0, mach_bp, xcp)
     sin_at = math.sin(math.acos(vel[0] / Vt))
     normal = -q_t * S * c_na_t * sin_at * vel[1:] / np.linalg.norm(vel[1:])
-    np.testing.assert_allclose(out.force_body[1:], normal, rtol=1e-14)
-    np.testing.assert_allclose(out.moment_body, np.cross([x_cp_t + 21.0, 0.0, 0.0], out.force_body), rtol=1e-14)
+    np.testing.assert_allclose(out.force_body[1:], normal, rtol=1e-15)
+    np.testing.assert_allclose(out.moment_body, np.cross([x_cp_t + 21.0, 0.0, 0.0], out.force_body), rtol=1e-15)
     # damping alone (alpha = 0): opposes the pitch and yaw rates
     w = np.array([0.3, 0.05, -0.02])
     out = call(a([V, 0.0, 0.0]), a(w), a([-21.0, 0.0, 0.0]))
