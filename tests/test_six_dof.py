@@ -82,10 +82,14 @@ def _attitude_error_angle(q_body, q_cmd):
 
 
 def test_deck_validates_flies_to_status_0_and_writes_the_event_table(program, flown, tmp_path):
-    """Status 0 (completed), every event fired in order, the event table and event log written with them."""
+    """Status 0 (completed), every event fired in order, the burnt-out stages dropped (E3 and E4 fire at propellant 0,
+    so the mass after them is the next stage's full mass: 168 500 kg and 51 500 kg, measured to 3.1e-15 relative), the
+    event table and event log written with them."""
     assert int(flown.status) == 0
     rows = _rows(program, flown)
     assert tuple(rows) == EVENTS
+    np.testing.assert_allclose([rows["E3"]["plus"]["mass"], rows["E4"]["plus"]["mass"]], [168500.0, 51500.0],
+                               rtol=1e-14)
     table = format_event_table(program, flown)
     assert all(name in table for name in EVENTS) and "status: completed" in table
     write_event_log(tmp_path / "events.csv", program, flown)
