@@ -7,7 +7,7 @@ from importlib import resources
 import jax
 import jax.numpy as jnp
 
-from flightsim_jax.analysis import disperse_rocket
+from flightsim_jax.analysis import disperse_rocket, run_dispersed_rockets
 from flightsim_jax.executive.trajectory import run_mission
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
@@ -196,9 +196,8 @@ def test_vmap_batch_equals_one_by_one(mission):
     """
     program, _ = mission
     kt, ki = _factors(16)
-    batched = jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))
-    batch = jax.device_get(batched(kt, ki))
-    reverse = jax.device_get(batched(kt[::-1], ki[::-1]))
+    batch = jax.device_get(run_dispersed_rockets(program, kt, ki, thrust_from_event="E4"))
+    reverse = jax.device_get(run_dispersed_rockets(program, kt[::-1], ki[::-1], thrust_from_event="E4"))
     s1 = program.layout.event_names.index("S1")
     fired_s1 = np.asarray(batch.fired[:, s1])
     assert fired_s1.any() and not fired_s1.all(), "the batch must take both event paths"
@@ -253,7 +252,7 @@ def test_fixed_step_batch_equals_one_by_one():
     root-found (bisection to 1e-10 s + 1e-14 t). 16 dispersed samples, both S1 paths."""
     program = _fixed_step_program(FIXED_STEP)
     kt, ki = _factors(16)
-    batch = jax.device_get(jax.jit(jax.vmap(lambda a, b: run_mission(_dispersed(program, a, b))))(kt, ki))
+    batch = jax.device_get(run_dispersed_rockets(program, kt, ki, thrust_from_event="E4"))
     assert np.all(np.asarray(batch.status) == 0)
     s1 = program.layout.event_names.index("S1")
     fired_s1 = np.asarray(batch.fired[:, s1])
@@ -275,7 +274,8 @@ def test_fixed_step_batch_equals_one_by_one():
 
 def test_notebook_executes(mission):
     """``notebooks/four_stage_mission.ipynb`` runs top to bottom (in this process, :mod:`notebook_kernel`: its flight
-    of the bundled deck reuses the fixture's compiled program) and reports the fixture's orbits."""
+    of the bundled deck and its batch of 16 reuse the programs compiled for the fixture and the vmap test) and
+    reports the fixture's orbits."""
     from notebook_kernel import NOTEBOOKS, execute, texts_and_images
 
     program, result = mission
@@ -283,4 +283,4 @@ def test_notebook_executes(mission):
     k5 = _slot_of(program, result, "E5")
     apo, peri = (float(result.log.summary_plus[k][k5]) / 1e3 for k in ("apoapsis_altitude", "periapsis_altitude"))
     assert f"parking orbit: {apo:.2f} x {peri:.2f} km" in outputs, outputs
-    assert "final orbit:" in outputs
+    assert "final orbit:" in outputs and outputs.count("S1 fired:") == 16

@@ -2,8 +2,8 @@
 by the rigid-body equations, gimballed engines, the 50 Hz TVC autopilot and strapdown navigation, through a design
 wind.
 
-One compiled flight is shared by every test (``flown``), and one of ``four_stage.toml`` to its parking orbit (E5, the
-3DOF reference; the events after E5 and the output grid left out, so that it compiles in ~20 s, not ~40 s). No vmap
+One compiled flight is shared by every test (``flown``), and ``four_stage.toml``'s (the 3DOF reference, compiled once
+for this file and ``test_mission.py``, which run in one worker). No vmap
 or gradient of the whole mission here: the models' vmap and gradients are in the registry test (``test_models.py``),
 the sampled executive's under vmap in ``test_sampled.py``.
 """
@@ -46,12 +46,9 @@ def flown(program):
 
 @pytest.fixture(scope="module")
 def three_dof():
-    """``four_stage.toml`` to E5 (parking-orbit insertion): its event rows."""
-    spec = load_deck(MISSIONS / "four_stage.toml")
-    names = [e.name for e in spec.events]
-    spec = dataclasses.replace(spec, events=spec.events[:names.index("E5") + 1], dispersions=(),
-                               output=dataclasses.replace(spec.output, dt=0.0))
-    program = build_mission(spec)
+    """``four_stage.toml`` flown (the 3DOF reference): its event rows. The whole deck as ``test_mission.py`` flies it,
+    in the same worker process (``conftest.SAME_PROCESS``), so that its compiled flight is reused here."""
+    program = build_mission(load_deck(MISSIONS / "four_stage.toml"))
     return {r["name"]: r for r in event_rows(program, jax.device_get(run_mission(program)))}
 
 

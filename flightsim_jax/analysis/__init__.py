@@ -6,4 +6,5 @@ from .dispersion import (
     disperse_population as disperse_population,
     disperse_rocket as disperse_rocket,
     population_factors as population_factors,
+    run_dispersed_rockets as run_dispersed_rockets,
 )

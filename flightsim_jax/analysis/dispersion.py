@@ -7,8 +7,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..executive.switch import Switch
 from ..executive.program import Program
+from ..executive.switch import Switch
+from ..executive.trajectory import MissionResult, run_mission
 from ..vehicle.propulsion import RocketEngine
 
 
@@ -38,6 +39,16 @@ def disperse_rocket(program: Program, thrust_factor, isp_factor, thrust_from_eve
         thrust_now = thrust_now * thrust_factor
     return eqx.tree_at(leaves, program, (thrust_now, thrust_table.at[first:].multiply(thrust_factor),
                                          isp_now * isp_factor, isp_table * isp_factor))
+
+
+@eqx.filter_jit
+def run_dispersed_rockets(program: Program, thrust_factors, isp_factors, thrust_from_event: str | None = None
+                          ) -> MissionResult:
+    """:func:`run_mission` of :func:`disperse_rocket` ``(program, thrust_factors[i], isp_factors[i],
+    thrust_from_event)`` for every ``i``: one vmapped program, compiled once per mission structure, batch size and
+    ``thrust_from_event``; the result has a leading batch axis."""
+    return jax.vmap(lambda a, b: run_mission(disperse_rocket(program, a, b, thrust_from_event)))(thrust_factors,
+                                                                                              isp_factors)
 
 
 # --- the population of a dispersion study (issue 7) ---------------------------------------------------
