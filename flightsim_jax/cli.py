@@ -6,8 +6,8 @@
 ``flightsim sensitivity DECK [--of Q@EVENT ...] [--out DIR]``.
 
 With no deck, ``run`` flies the bundled four-stage mission (``flightsim_jax/missions/four_stage.toml``); ``run``
-ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies. The study commands (``montecarlo``, ``lincov``,
-``target``, ``optimize``, ``sensitivity``) keep their compiled programs in JAX's persistent compilation cache
+ignores a deck's ``[[dispersions]]``, which ``montecarlo`` flies. ``run`` and the study commands (``montecarlo``,
+``lincov``, ``target``, ``optimize``, ``sensitivity``) keep their compiled programs in JAX's persistent compilation cache
 (:mod:`flightsim_jax.studies.compilation_cache`: ``$FLIGHTSIM_JAX_CACHE``, ``off`` to disable), so that a second run
 of a deck skips XLA's part of the compile.
 """
@@ -20,7 +20,7 @@ from importlib import resources
 from ._checks import InputError
 
 BUNDLED = "four_stage.toml"
-CACHED = ("lincov", "target", "optimize", "sensitivity")
+CACHED = ("run", "lincov", "target", "optimize", "sensitivity")
 """Commands whose programs are compiled under the persistent cache here (``montecarlo`` sets it up itself)."""
 
 
@@ -52,13 +52,11 @@ def cmd_run(args) -> int:
     t0 = time.perf_counter()
     spec, program = _load(args.deck)
     print(f"mission {spec.name!r}: {len(spec.events)} events — validated in {time.perf_counter() - t0:.1f} s")
-    print("compiling and running (events are reported as they fire) …", flush=True)
-
-    def progress(name, t):
-        print(f"  {name:<12} fired at t = {t:12.3f} s", flush=True)
-
+    # no live progress: the flight itself takes well under a second of the compile's tens, and a host callback
+    # would keep the program out of the persistent cache (so a second run would compile it again)
+    print("compiling and running …", flush=True)
     t1 = time.perf_counter()
-    result = jax.block_until_ready(run_mission(program, progress=progress))
+    result = jax.block_until_ready(run_mission(program))
     print(f"done in {time.perf_counter() - t1:.1f} s (compile + run)\n")
     print(format_event_table(program, result))
     if args.out:

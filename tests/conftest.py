@@ -72,7 +72,8 @@ derivatives group ~670 s, Monte Carlo ~400 s, mission ~230 s, ... IMU 23 s), the
 
 
 SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py": "derivatives",
-                "test_optimization.py": "derivatives", "test_mission.py": "mission", "test_six_dof.py": "mission"}
+                "test_optimization.py": "derivatives", "test_mission.py": "mission", "test_six_dof.py": "mission",
+                "test_cli.py": "mission"}
 """Test file -> group: the files of a group are one work unit of ``--dist loadfile`` (see Groups above)."""
 
 

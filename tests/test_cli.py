@@ -1,4 +1,5 @@
-"""The README's main job: `flightsim run --out DIR` flies the bundled mission and writes its outputs."""
+"""The README's main job: `flightsim run --out DIR` flies the bundled mission and writes its outputs. (In the worker
+of test_mission.py, conftest.SAME_PROCESS: the command's flight of the bundled deck is the one compiled there.)"""
 
 import csv
 import json
@@ -11,7 +12,7 @@ def test_run_bundled_mission_writes_outputs(tmp_path, capsys):
     assert main(["run", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "E1" in text and "E10" in text and "status: completed" in text
-    assert "fired at t =" in text  # progress as events fire
+    assert "compiling and running" in text and "done in" in text
     for name in ("events.csv", "history.csv", "summary.json", "time_history.png", "ground_track.png"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
