@@ -86,9 +86,10 @@ def test_apply_under_vmap_equals_a_loop(deck):
     _, program, res = deck
     batch = [_perturbed(res, s) for s in (2, 3, 4)]
     stacked = [jnp.stack([b[i] for b in batch]) for i in range(len(PATHS))]
-    batched = jax.vmap(res.apply, in_axes=(None, 0))(program, stacked)
+    apply = jax.jit(lambda p, v: res.apply(p, v))  # compiled (op by op it takes ~10x longer)
+    batched = jax.jit(jax.vmap(res.apply, in_axes=(None, 0)))(program, stacked)
     for j, values in enumerate(batch):
-        one = res.apply(program, values)
+        one = apply(program, values)
         assert _worst_gap(one, jax.tree.map(lambda x: x[j], batched)) < 4e-16
 
 
@@ -100,7 +101,7 @@ def test_apply_differentiates(deck):
         p = res.apply(program, list(v))
         return p.models.guidance.candidates[0].pitch, p.y0.m
 
-    jac = jax.jacfwd(pitch_and_mass)(tuple(jnp.asarray(v) for v in values))
+    jac = jax.jit(jax.jacfwd(pitch_and_mass))(tuple(jnp.asarray(v) for v in values))  # compiled: 0.7 s, not 13 s
     i_pitch, i_dry = PATHS.index("events.E1.guidance.pitch_deg"), PATHS.index("events.E1.mass.dry_masses[2]")
     assert jac[0][i_pitch] == pytest.approx(np.pi / 180, rel=1e-14)
     assert jac[1][i_dry] == pytest.approx(1.0, rel=1e-14)  # liftoff mass = sum of the stack
