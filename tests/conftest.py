@@ -45,30 +45,32 @@ SLOWEST_FIRST = (
     "test_targeting.py",  # with test_mission_gradients.py and test_optimization.py: one work unit (SAME_PROCESS)
     "test_mission_gradients.py",
     "test_montecarlo.py",
-    "test_mission.py",
+    "test_mission.py",  # with test_six_dof.py and test_cli.py (SAME_PROCESS)
     "test_sampled.py",
     "test_executive.py",
+    "test_models.py",
     "test_gradients.py",
-    "test_cli.py",
+    "test_lincov.py",
+    "test_dispersions.py",
+    "test_guidance.py",
     "test_guided_ascent.py",
     "test_navigation.py",
-    "test_lincov.py",
-    "test_paths.py",
-    "test_deck_fuzz.py",
-    "test_dispersions.py",
-    "test_radar.py",
-    "test_six_dof.py",
-    "test_tvc.py",
-    "test_analytic.py",
-    "test_ascent_guidance.py",
-    "test_executive_loose_ends.py",
-    "test_imu.py",
-    "test_guidance.py",
     "test_nesc.py",
+    "test_ascent_guidance.py",
+    "test_radar.py",
+    "test_deck_fuzz.py",
+    "test_analytic.py",
+    "test_imu.py",
+    "test_tvc.py",
+    "test_paths.py",
+    "test_executive_loose_ends.py",
+    "test_six_dof.py",
+    "test_cli.py",
     "test_optimization.py",
 )
 """Test files by decreasing time (``pytest --durations``, summed per file or group, 2 workers, cold cache: the
-derivatives group ~670 s, Monte Carlo ~400 s, mission ~230 s, ... IMU 23 s), the rest after them in name order."""
+derivatives group ~800 s, Monte Carlo ~300 s, the mission group ~270 s, ... tvc 28 s), the rest after them in name
+order."""
 
 
 SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py": "derivatives",
