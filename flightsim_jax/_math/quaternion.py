@@ -31,6 +31,13 @@ def quat_conjugate(q):
     return q * jnp.array([1.0, -1.0, -1.0, -1.0])
 
 
+def rotation_angle(q_a_b, q_a_c):
+    """Angle [rad], in [0, pi], of the rotation from frame *b* to frame *c*, both given relative to *a* ((..., 4)
+    unit quaternions): ``2 atan2(|v|, |s|)`` of ``q_b_c = q_a_b* ⊗ q_a_c = (s, v)``, the shorter way round."""
+    dq = quat_multiply(quat_conjugate(q_a_b), q_a_c)
+    return 2.0 * jnp.arctan2(safe_norm(dq[..., 1:]), jnp.abs(dq[..., 0]))
+
+
 def quat_normalize(q):
     """``q / |q|``."""
     return q / jnp.linalg.norm(q, axis=-1, keepdims=True)

@@ -5,7 +5,7 @@ import abc
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._math.quaternion import quat_conjugate, quat_multiply, safe_norm
+from .._math.quaternion import quat_conjugate, quat_multiply, rotation_angle, safe_norm
 
 
 class Navigation(eqx.Module):
@@ -73,8 +73,7 @@ def navigation_error(nav: Navigation, r_true, v_true, q_true) -> NavigationError
     dq = quat_multiply(quat_conjugate(q_true), nav.q_eci_body)
     dq = jnp.where(dq[0] < 0, -dq, dq)
     vec = dq[1:]
-    return NavigationError(dr, dv, 2.0 * vec, safe_norm(dr), safe_norm(dv),
-                           2.0 * jnp.arctan2(safe_norm(vec), dq[0]))
+    return NavigationError(dr, dv, 2.0 * vec, safe_norm(dr), safe_norm(dv), rotation_angle(q_true, nav.q_eci_body))
 
 
 class AbstractSensors(eqx.Module):

@@ -13,6 +13,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from .._math.quaternion import rotation_angle
 from ..executive.trajectory import STATUS
 
 _STATE_COLUMNS = ("r_x", "r_y", "r_z", "v_x", "v_y", "v_z", "q0", "q1", "q2", "q3", "w_x", "w_y", "w_z", "m")
@@ -193,12 +194,8 @@ control figure (``gnc.png``) beside the time histories."""
 
 def attitude_error_angle(q_eci_body, q_eci_cmd):
     """Angle [rad] of the rotation from the acting attitude to the commanded one, (n,) from (n, 4) scalar-first unit
-    quaternions: ``2 atan2(|v|, |s|)`` of ``conj(q_body) q_cmd = (s, v)`` (the shorter way round)."""
-    s1, v1 = q_eci_body[:, 0], -q_eci_body[:, 1:]
-    s2, v2 = q_eci_cmd[:, 0], q_eci_cmd[:, 1:]
-    s = s1 * s2 - np.sum(v1 * v2, axis=1)
-    v = s1[:, None] * v2 + s2[:, None] * v1 + np.cross(v1, v2)
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(s))
+    quaternions (:func:`~flightsim_jax._math.quaternion.rotation_angle`, the shorter way round)."""
+    return np.asarray(rotation_angle(np.asarray(q_eci_body), np.asarray(q_eci_cmd)))
 
 
 def _gnc_figure(out_dir, program, res, keep, plt):
