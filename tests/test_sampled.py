@@ -144,6 +144,42 @@ def test_vmap_equals_a_loop(flown):
     assert not np.allclose(batch.y_final.w[0], batch.y_final.w[1])
 
 
+HELD_MOMENT_TARGET = -0.1  # [N m]: the x moment after the gain change falls through it at a sample instant
+
+
+def test_a_criterion_on_a_held_output_fires_at_the_sample_instant_it_jumps(spec):
+    """"end" on the held x moment, ``control.moment_body[0]`` falling through -0.1 N m: between samples the moment
+    is constant, so no solve sees it cross; it jumps past the target at the first sample instant (after the gain
+    change at 1.1 s) where the exact law's ``u_k <= -0.1``, 1.38125 s, and the event fires there, at the instant,
+    with the rates of the exact solution (measured: the instant exactly, the rates to 1.1e-16 rad/s). Without the
+    check after the samples the event never fired (status 1)."""
+    end = spec.events[2]
+    criterion = dataclasses.replace(end.criteria[0], quantity="control.moment_body[0]", target=HELD_MOMENT_TARGET,
+                                    direction="falling")
+    spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0),
+                               events=spec.events[:2] + (dataclasses.replace(end, criteria=(criterion,)),))
+    res = jax.device_get(run_mission(_with_plant(build_mission(spec))))
+    assert int(res.status) == 0
+    t_gains = float(res.event_time[1])
+    _, _, samples = zoh_reference([(0.0, t_gains, 2.0, 4.0, (0.1, -0.2, 0.3)), (t_gains, 2.0, 1.0, 4.0, (0.0, 0.1, -0.1))],
+                                  1 / 32, C, np.array([0.0]))
+    t_jump, w_jump = next((t, w) for t, w, u in samples if t > t_gains and u[0] <= HELD_MOMENT_TARGET)
+    assert t_jump == pytest.approx(1.38125, abs=1e-12)
+    print(f"event time - sample instant: {float(res.event_time[2]) - t_jump:.3g} s; rates - exact: "
+          f"{np.max(np.abs(res.log.minus.w[2] - w_jump)):.3g} rad/s")
+    assert float(res.event_time[2]) == pytest.approx(t_jump, abs=1e-12)
+    np.testing.assert_allclose(res.log.minus.w[2], w_jump, rtol=0, atol=3.5e-16)
+
+
+def test_a_vector_criterion_is_refused_with_its_components_named(spec):
+    end = spec.events[2]
+    criterion = dataclasses.replace(end.criteria[0], quantity="control.moment_body")
+    spec = dataclasses.replace(spec, events=spec.events[:2] + (dataclasses.replace(end, criteria=(criterion,)),))
+    with pytest.raises(InputError, match=r"events\[2\] \(end\)\.criteria\[0\]\.quantity: 'control\.moment_body' is "
+                                         r"a vector of shape \(3,\) .* e\.g\. 'control\.moment_body\[0\]'"):
+        build_mission(spec)
+
+
 def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
     """d|w(10 s)|^2 / d(kp, period, c) through 10^4 sample intervals (T = 1 ms, the gain change at 1.1 s):
     reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) against forward mode (ForwardMode, jacfwd).

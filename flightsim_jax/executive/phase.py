@@ -21,7 +21,7 @@ from .._config import require_float64
 from ..dynamics.state import State, check_state
 from ..dynamics.vector_field import Models, evaluate, flatten_outputs
 from ..mission.criteria import Criterion
-from ..mission.quantities import quantity_names, quantity_value
+from ..mission.quantities import component_names, quantity_names, quantity_value
 
 class EventBisection(optx.AbstractRootFinder):
     """Bisection for event times that stops on the width of its bracket alone.
@@ -92,13 +92,21 @@ def output_fn(names):
     return fn
 
 
-def available_quantities(models: Models, y0: State) -> set:
-    """Every quantity name the given models provide (traced abstractly, nothing compiled)."""
-    out = jax.eval_shape(lambda m, y: evaluate(jnp.zeros(()), y, m)[1], models, y0)
-    return quantity_names(flatten_outputs(out), tuple(y0.extras))
+def available_quantities(models: Models, y0: State) -> dict:
+    """Every quantity the given models provide, and the components ``"NAME[i]"`` of the vector ones: name -> shape
+    (traced abstractly, nothing compiled)."""
+
+    def values(m, y):
+        t = jnp.zeros(())
+        _, out = evaluate(t, y, m)
+        flat = flatten_outputs(out)
+        return {n: quantity_value(n, t, y, out, flat, m) for n in quantity_names(flat, tuple(y.extras))}
+
+    shapes = {n: v.shape for n, v in jax.eval_shape(values, models, y0).items()}
+    return shapes | dict.fromkeys(component_names(shapes), ())
 
 
-def check_quantity(field: str, name: str, available: set) -> None:
+def check_quantity(field: str, name: str, available) -> None:
     """Raise :class:`InputError` naming ``field`` unless ``name`` is one of the ``available`` quantities; the
     message suggests the nearest names (``difflib``), or those containing the last part of ``name``."""
     if isinstance(name, str) and name in available:

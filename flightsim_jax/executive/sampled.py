@@ -16,7 +16,10 @@ the phase loop, at time ``t``:
    several rates are one instant) updates its discrete state, in slot order
    (:func:`~flightsim_jax.dynamics.vector_field.sample_update`), drawing its noise from
    ``fold_in(fold_in(program.key, slot), k)``, and counts ``k + 1``;
-2. one ``diffeqsolve`` of the continuous state from ``t`` to ``min(next sample instant, t_max)``, the discrete
+2. if the samples moved a monitored criterion to or past zero (a held output that a criterion tests jumped), the
+   phase ends here, at the sample instant: a jump is no sign change between two steps of a solve, which is all
+   that the interval solve's event sees;
+3. otherwise one ``diffeqsolve`` of the continuous state from ``t`` to ``min(next sample instant, t_max)``, the discrete
    states held (passed as arguments: they are not integrated, and do not enter the step-size control), ended
    early by the phase's event criterion, root-found exactly as in a single-solve phase. It saves the output-grid
    points from ``t`` on, at most ``Layout.interval_saves`` of them (those of an interval twice the deck's longest
@@ -134,8 +137,13 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
         discrete = vector_field.sample_update(t, y, models, due, keys)
         discrete = {s: {**discrete[s], "k": discrete[s]["k"] + due[s]} for s in slots}
         y = _with_discrete(y, discrete)
+        # a criterion that the samples moved to or past zero (a held output jumped) ends the phase at this instant:
+        # the interval solve only sees sign changes from one of its steps to the next
+        args = (models, discrete, monitored, ref_values, ref_set)
+        jumped = event.cond_fn(t, _continuous(y), args) <= tr.EVENT_TOLERANCE
         # 2. the continuous state to the next sample instant (or the event)
         t1 = jnp.minimum(jnp.min(jnp.stack(list(_next_instants(slots, y, models).values()))), t_end)
+        t1 = jnp.where(jumped, t, t1)
         subs = [diffrax.SubSaveAt(t1=True)]
         if saves:  # the grid points from t on, at most n_saves of them (an interval spanning more ends at the last)
             idx = jnp.searchsorted(grid, t, side="left") + jnp.arange(n_saves)
@@ -145,7 +153,7 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
             subs.append(diffrax.SubSaveAt(ts=jnp.clip(t_idx, t, t1)))
         dt0 = lay.fixed_step if lay.fixed_step is not None else jnp.minimum(tr.INITIAL_STEP, t1 - t)
         sol = diffrax.diffeqsolve(
-            term, solver, t, t1, dt0, _continuous(y), args=(models, discrete, monitored, ref_values, ref_set),
+            term, solver, t, t1, dt0, _continuous(y), args=args,
             saveat=diffrax.SaveAt(subs=subs), stepsize_controller=controller, event=event, max_steps=lay.max_steps,
             adjoint=adjoint, throw=False,
         )
@@ -159,8 +167,9 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
                 lambda a, b: b.at[idx].set(jnp.where(here.reshape(here.shape + (1,) * (b.ndim - 1)), a,
                                                      b[jnp.minimum(idx, n_grid - 1)]), mode="drop"),
                 grid_states, states)
-        stop = (sol.result != diffrax.RESULTS.successful) | (t_new >= t_end)
-        return t_new, y_new, sol.result, (steps + sol.stats["num_steps"]).astype(steps.dtype), n + 1, states, stop
+        result = diffrax.RESULTS.where(jumped, diffrax.RESULTS.event_occurred, sol.result)
+        stop = jumped | (result != diffrax.RESULTS.successful) | (t_new >= t_end)
+        return t_new, y_new, result, (steps + sol.stats["num_steps"]).astype(steps.dtype), n + 1, states, stop
 
     states0 = jax.tree.map(lambda a: jnp.zeros(grid.shape + a.shape, a.dtype), y) if saves else None
     init = (t, y, diffrax.RESULTS.successful, jnp.asarray(0), jnp.asarray(0), states0, t >= t_end)

@@ -8,6 +8,7 @@ of which events set which leaves, so that ``params = where(mask[k], table[k], pa
 
 import dataclasses
 import numbers
+from types import MappingProxyType
 
 import equinox as eqx
 import jax
@@ -615,7 +616,11 @@ def _criteria_layout(spec, events, names, models0, y0, candidates, sampled=((), 
     ev, qty, direc, since, targets, scales = [], [], [], [], [], []
     for k, e in enumerate(events):
         for j, c in enumerate(e.criteria):
-            check_quantity(f"events[{k}] ({e.name}).criteria[{j}].quantity", c.quantity, available)
+            field = f"events[{k}] ({e.name}).criteria[{j}].quantity"
+            check_quantity(field, c.quantity, available)
+            if available[c.quantity] != ():
+                raise deck_error(field, f"{c.quantity!r} is a vector of shape {available[c.quantity]} and a criterion "
+                                 f"tests a scalar: name one component, e.g. '{c.quantity}[0]'")
             ev.append(k)
             qty.append(c.quantity)
             direc.append(c.direction)
@@ -650,7 +655,7 @@ def _available_quantities(models0, y0):
     except TypeError:  # a static field that cannot be hashed: no memory
         return available_quantities(models0, y0)
     if key not in _AVAILABLE:
-        _AVAILABLE[key] = frozenset(available_quantities(models0, y0))
+        _AVAILABLE[key] = MappingProxyType(available_quantities(models0, y0))
     return _AVAILABLE[key]
 
 

@@ -2,13 +2,17 @@
 
 A quantity is any name of :func:`flightsim_jax.dynamics.vector_field.flatten_outputs` (``"altitude"``,
 ``"air.mach"``, ``"guidance.v_go_magnitude"`` …), an integrated extra (``"extras.NAME"``), or one of the
-derived quantities of :data:`DERIVED`. SI units throughout.
+derived quantities of :data:`DERIVED`; one component of a vector quantity is named by its index, from 0
+(``"control.moment_body[1]"``, ``"body_rates[2]"``), so criteria, which test scalars, can test it. SI units
+throughout.
 
 Orbital elements are two-body elements about the gravity model's ``mu()`` (Vallado's RV2COE,
 :func:`flightsim_jax._math.orbits.orbital_elements`). Apsis *altitudes* are apsis radii less the Earth
 model's :meth:`~flightsim_jax.environment._base.AbstractEarth.reference_radius` (the equatorial radius of
 WGS-84), not geodetic heights.
 """
+
+import re
 
 import jax.numpy as jnp
 
@@ -51,15 +55,27 @@ NEEDS_EXTRA = {"orbits": ANGULAR_RATE_EXTRA}
 """Derived quantities that exist only when the state integrates the named extra."""
 
 
+_COMPONENT = re.compile(r"^(?P<base>.+)\[(?P<index>[0-9]+)\]$")
+
+
 def quantity_names(flat_output_names, extras=()) -> set:
-    """Every quantity name available, given the flat output names of a mission's vector field and the names
-    of the state's integrated extras."""
+    """Every (whole) quantity name available, given the flat output names of a mission's vector field and the
+    names of the state's integrated extras."""
     derived = {n for n in DERIVED if n not in NEEDS_EXTRA or NEEDS_EXTRA[n] in extras}
     return derived | set(flat_output_names) | {f"extras.{k}" for k in extras}
 
 
+def component_names(shapes: dict) -> set:
+    """The component names ``"NAME[i]"`` of the vector (1-D) quantities among ``shapes`` (name -> shape)."""
+    return {f"{n}[{i}]" for n, shape in shapes.items() if len(shape) == 1 for i in range(shape[0])}
+
+
 def quantity_value(name: str, t, y, out, flat, models):
-    """Value of quantity ``name`` (a scalar); ``flat`` is ``flatten_outputs(out)``."""
+    """Value of quantity ``name`` (a component ``"NAME[i]"``: element ``i`` of vector quantity ``NAME``); ``flat`` is
+    ``flatten_outputs(out)``."""
+    component = _COMPONENT.match(name)
+    if component:
+        return quantity_value(component["base"], t, y, out, flat, models)[int(component["index"])]
     if name in DERIVED:
         return DERIVED[name](t, y, out, models)
     if name.startswith("extras."):
