@@ -212,10 +212,39 @@ def test_update_schedules_gains_in_time_and_feeds_back_the_rates():
     np.testing.assert_allclose(np.asarray(d["u"]), u, rtol=1e-14)
     np.testing.assert_allclose(np.asarray(d["delta_cmd"]), np.clip(u[1:], -0.01, 0.003), rtol=1e-14)
     assert float(d["delta_cmd"][0]) == 0.003  # the pitch command clipped at the upper limit
+    # anti-windup: the clipped pitch channel, its error pushing further into the limit, holds its integral; roll and
+    # yaw (unclipped) integrate T e
+    np.testing.assert_array_equal(np.asarray(d["x"]), np.array([0.0, 0.02, 0.0]) + np.array([0.02, 0.0, 0.02]) * e)
     np.testing.assert_allclose(float(out.moment_body[0]), u[0], rtol=1e-14)  # the roll channel: a moment
     # the actuators at the sample: 20 ms of their response to the previous command
     np.testing.assert_allclose(np.asarray(d["delta"]), np.asarray(rate_limited_lag(
         jnp.array([0.001, -0.002]), jnp.array([0.002, 0.001]), 2.5 - 2.48, 60.0, 0.085)), rtol=1e-15)
+
+
+def test_a_clipped_channel_stops_integrating_only_toward_its_limit():
+    """Anti-windup by conditional integration: with the pitch command on its upper limit, a nose-up error (which
+    would wind the integral further up) leaves the integral as it is; a nose-down error (which leads off the
+    limit) is integrated. Unclipped, both are."""
+    from flightsim_jax import Table1D
+    from flightsim_jax._math.quaternion import quat_about_axis
+
+    gains = dict(kp=Table1D([0.0, 1.0], [[0.0, 0.5, 0.5]] * 2), kd=Table1D([0.0, 1.0], [[0.0, 0.0, 0.0]] * 2),
+                 ki=Table1D([0.0, 1.0], [[0.0, 1.0, 1.0]] * 2))
+    nav = type("Nav", (), {"q_eci_body": jnp.array([1.0, 0.0, 0.0, 0.0]), "w_body": jnp.zeros(3), "t": 0.5})
+    x0 = jnp.array([0.0, 0.2, 0.0])  # ki x alone puts the pitch command at 0.2 rad, past a 0.17 rad limit
+
+    def pitch_integral(error, limit):
+        ap = AttitudeAutopilot(**gains, position_limits=jnp.array([-limit, limit]))
+        cmd = type("Cmd", (), {"q_eci_body": quat_about_axis(1, error), "throttle": 1.0})
+        d = ap.update({**ap.init_discrete(), "x": x0}, 25.0, 0.5, cmd, nav, key=None)
+        return float(d["x"][1]), float(d["delta_cmd"][0]), float(d["error"][1])
+
+    x, delta, e = pitch_integral(0.01, 0.17)
+    assert delta == 0.17 and e > 0 and x == 0.2  # clipped, the error winding up: held
+    x, delta, e = pitch_integral(-0.01, 0.17)
+    assert delta == 0.17 and e < 0 and x == pytest.approx(0.2 + 0.02 * e, rel=1e-15)  # leading off it: integrated
+    x, delta, e = pitch_integral(0.01, 0.5)
+    assert delta < 0.5 and x == pytest.approx(0.2 + 0.02 * e, rel=1e-15)  # unclipped: integrated
 
 
 def _step_metrics(t, theta):

@@ -94,6 +94,10 @@ class AttitudeAutopilot(AbstractSampled, AbstractControl):
     - pitch and yaw: ``u_k[1:]`` is the gimbal command ``(pitch, yaw)`` [rad] (gains in rad/rad and rad/(rad/s)),
       clipped to ``position_limits``, to the TVC actuators (:func:`~flightsim_jax.gnc.actuators.rate_limited_lag`:
       lag, rate limit; their position between samples is their exact response to the held command);
+    - anti-windup (conditional integration): a pitch or yaw channel whose command is clipped does not integrate an
+      error that would drive it further into the limit (``ki e`` of the sign of ``u - clip(u)``), so the integrator
+      does not wind up while the nozzle sits on its stop, and the loop leaves the limit as soon as the error
+      reverses (Åström & Hägglund, *Advanced PID Control*, 2006, section 3.5);
     - roll: ``u_k[0]`` is a roll control moment [N m] (a separate channel, e.g. roll thrusters; gains in N m/rad and
       N m/(rad/s)), held.
 
@@ -144,9 +148,12 @@ class AttitudeAutopilot(AbstractSampled, AbstractControl):
 
     def update(self, discrete, k, t, cmd, nav, *, key):
         e = attitude_error(nav.q_eci_body, cmd.q_eci_body)
-        u = self.kp(t) * e + self.ki(t) * discrete["x"] - self.kd(t) * nav.w_body
+        ki = self.ki(t)
+        u = self.kp(t) * e + ki * discrete["x"] - self.kd(t) * nav.w_body
         delta_cmd = jnp.clip(u[1:], self.position_limits[0], self.position_limits[1])
-        return {"x": discrete["x"] + self.period * e, "error": e, "u": u, "delta": self._actuator(discrete, t),
+        winding = jnp.concatenate([jnp.zeros(1, bool), (u[1:] - delta_cmd) * ki[1:] * e[1:] > 0.0])
+        x = jnp.where(winding, discrete["x"], discrete["x"] + self.period * e)
+        return {"x": x, "error": e, "u": u, "delta": self._actuator(discrete, t),
                 "delta_cmd": delta_cmd, "t_k": jnp.asarray(t, dtype=float)}
 
     def output(self, discrete, cmd, nav):
