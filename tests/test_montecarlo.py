@@ -322,54 +322,47 @@ def test_statistics_read_the_dataset_and_exclude_failures(tmp_path, study):
     assert "99.73 % success at 90 % confidence: 852" in text
 
 
-def test_dask_local_cluster(tmp_path, spec, study, cache, monkeypatch):
-    """The same study with its chunks scheduled on a Dask LocalCluster of two worker processes."""
-    pytest.importorskip("dask.distributed")
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))  # workers
-    out = tmp_path / "dask"
-    summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache,
-                          scheduler="local")
-    print(f"dask: {summary}; load {os.getloadavg()}")
-    assert sorted(summary.chunks_run) == [0, 1, 2]
-    assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
-    assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
-
-
-def test_dask_worker_killed_mid_chunk(tmp_path, spec, study, cache, monkeypatch):
-    """A Dask worker killed (SIGKILL) while it holds a chunk: the scheduler reruns the chunk elsewhere and the study
-    ends with exactly the uninterrupted dataset."""
+def test_dask_local_cluster_reruns_the_chunk_of_a_killed_worker(tmp_path, spec, study, cache, monkeypatch):
+    """The study on a Dask LocalCluster of two worker processes (``scheduler="local"``), one worker killed (SIGKILL)
+    while it holds a chunk: the scheduler reruns that chunk on a live worker, and the study ends with every chunk
+    done and exactly the uninterrupted dataset. (One cluster for both checks: its start and the workers' first
+    trace are most of the test's time.)"""
     import threading
 
     distributed = pytest.importorskip("dask.distributed")
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
-    client = distributed.Client(cluster)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))  # workers
     killed = {}
 
-    def kill_a_busy_worker():
+    def kill_a_busy_worker():  # on the client run_study makes (the process's default client)
         deadline = time.time() + 600
         while time.time() < deadline and not killed:
-            busy = [w for w, keys in client.processing().items() if any(str(k).startswith("chunk-") for k in keys)]
-            if busy:
-                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
-                killed["chunks"] = M.chunks_done(out)
-                os.kill(pid, signal.SIGKILL)
-                killed["pid"] = pid
+            try:
+                client = distributed.default_client()
+                busy = [w for w, keys in client.processing().items() if any(str(k).startswith("chunk-") for k in keys)]
+                if busy:
+                    pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                    killed["chunks"] = M.chunks_done(out)
+                    os.kill(pid, signal.SIGKILL)
+                    killed["pid"] = pid
+            except (ValueError, OSError, distributed.TimeoutError):  # no client yet, or it is closing
+                pass
             time.sleep(0.05)
 
-    out = tmp_path / "dask-killed"
+    out = tmp_path / "dask"
     thread = threading.Thread(target=kill_a_busy_worker, daemon=True)
     thread.start()
     try:
-        M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache,
-                    scheduler=cluster.scheduler_address)
+        summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache,
+                              scheduler="local")
     finally:
+        killed.setdefault("stopped", True)
         thread.join(timeout=5)
-        client.close()
-        cluster.close()
-    print(f"killed worker {killed.get('pid')} with chunks {killed.get('chunks')} written")
+    print(f"dask: {summary}; killed worker {killed.get('pid')} with chunks {killed.get('chunks')} written; "
+          f"load {os.getloadavg()}")
     assert "pid" in killed and len(killed["chunks"]) < 3
+    assert sorted(summary.chunks_run) == [0, 1, 2]
     assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
+    assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
 
 
 def test_each_sample_flies_its_own_sensor_noise(tmp_path, cache):
