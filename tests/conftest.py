@@ -14,6 +14,10 @@ would surface as NaN in the results, which the tests' assertions do not pass. Bo
 environment, so that subprocesses (the command-line and Dask tests') use them too. The notebooks run in the test
 process instead (``tests/notebook_kernel.py``), each in the test file whose compiled programs it reuses.
 
+**XLA flags.** The tests, like every user of the package, compile with
+:data:`flightsim_jax._config.FAST_CPU_COMPILE_FLAGS` (XLA's older fusion emitter), which importing the package
+adds to ``XLA_FLAGS`` before any computation (subprocesses inherit it): compiles are most of the suite's time.
+
 **Order.** ``--dist loadfile`` hands whole files to the workers in collection order; the files that take longest
 (measured, see the list) go first so that the two workers end together.
 
@@ -26,6 +30,8 @@ compiled derivative programs (:mod:`flightsim_jax.executive.derivatives`).
 
 import os
 from pathlib import Path
+
+import flightsim_jax._config  # noqa: E402,F401  (float64, and XLA's flags before any computation: see XLA flags)
 
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 _CACHE = os.environ.setdefault("FLIGHTSIM_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".pytest_cache"

@@ -147,3 +147,20 @@ def test_float64_disabled_is_refused(no_solve):
         jax.config.update("jax_enable_x64", True)
     assert jax.config.jax_enable_x64
     assert jnp.asarray(1.0).dtype == jnp.float64
+
+
+def test_fast_cpu_compile_flags_join_xla_flags_unless_set():
+    """Importing the package added XLA's flags for faster CPU compiles to this process's ``XLA_FLAGS``; the helper
+    keeps other flags, and a flag the variable sets already (either way) is left as given."""
+    from flightsim_jax._config import FAST_CPU_COMPILE_FLAGS, use_fast_cpu_compiles
+
+    assert set(FAST_CPU_COMPILE_FLAGS) <= set(os.environ["XLA_FLAGS"].split())
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    use_fast_cpu_compiles(env)
+    assert env["XLA_FLAGS"].split() == ["--xla_force_host_platform_device_count=2", *FAST_CPU_COMPILE_FLAGS]
+    env = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
+    use_fast_cpu_compiles(env)
+    assert env["XLA_FLAGS"] == "--xla_cpu_use_fusion_emitters=true"
+    env = {}
+    use_fast_cpu_compiles(env)
+    assert env["XLA_FLAGS"].split() == list(FAST_CPU_COMPILE_FLAGS)

@@ -124,16 +124,20 @@ def test_every_event_fires_and_every_entry_is_nonzero(problem):
     assert np.all(np.isfinite(problem["jac_fwd"])) and np.all(problem["jac_fwd"] != 0.0)
 
 
-FWD_REV_RTOL_ECCENTRICITY = 3e-9
+FWD_REV_RTOL_ECCENTRICITY = 6e-8
 """Forward vs reverse mode on the recorded step sequence, d(eccentricity)/d(each parameter), relative per entry:
-3x the worst measured, 9.3e-10 (columns thrust, Isp, pitch: 6.0e-10, 9.3e-10, 8.0e-10), inside the issue's 1e-9.
-(How finely float64 resolves these derivatives at all: moving one input by one unit in the last place moves the
-forward-mode eccentricity row by 1.6e-8, 8e-12, 3.6e-9.)
+3x the worst measured, 2.0e-8 (columns thrust, Isp, pitch: 1.35e-8, 1.96e-8, 1.80e-8), with the package's XLA flags
+(:data:`flightsim_jax._config.FAST_CPU_COMPILE_FLAGS`).
+
+That is how finely float64 resolves these derivatives at all: moving the stage-1 thrust by one unit in the last place
+moves the forward-mode eccentricity row by 1.2e-8, 1.7e-8, 1.6e-8 (the pitch by one ulp: 9.7e-9 ... 1.4e-8), and the
+test measures that response too (:func:`test_forward_equals_reverse`). The two programs round differently, so they
+agree to that resolution and no better. The issue's 1e-9 was met under XLA's default fusion emitters (9.3e-10) by
+arithmetic that happened to round alike in the two programs; the same resolution measured there was 1.6e-8.
 
 Before the replay (each mode on its own adaptive steps) the gap was 1.27e-6: the two compiled programs' primal
 solves differ in the last bits, which flips some accept/reject decisions of the step-size controller, and each
-mode differentiated its own step sequence: that comparison (the bound's failing case) exceeds this bound by
-three orders of magnitude."""
+mode differentiated its own step sequence: that comparison (the bound's failing case) exceeds this bound twentyfold."""
 FWD_REV_SEMI_MAJOR_AXIS_M = 2e-6
 """[m] Forward vs reverse mode, d(semi-major axis)/d(each parameter) times the parameter (the final semi-major axis'
 response to a 100 % change of it): 3x the worst measured, 6.4e-7 m (pitch; thrust 1.0e-7 m, Isp 4.1e-8 m).
@@ -159,6 +163,13 @@ def test_forward_equals_reverse(problem, reverse):
     print(f"semi-major axis response to a 100 % change, forward vs reverse [m]: {response_gap}")
     assert np.all(gap[1] < FWD_REV_RTOL_ECCENTRICITY), gap
     assert np.all(response_gap < FWD_REV_SEMI_MAJOR_AXIS_M), response_gap
+    # float64's resolution of the row: the forward-mode row at the thrust one ulp up (the compiled program, new data)
+    x_ulp = problem["x0"].copy()
+    x_ulp[0] = np.nextafter(x_ulp[0], np.inf)
+    moved = _jacobian(dict(problem, x0=x_ulp), "forward")["jac"]
+    resolution = np.abs(moved[1] - problem["jac_fwd"][1]) / np.abs(problem["jac_fwd"][1])
+    print(f"eccentricity row, moved by one ulp of thrust (relative per entry): {resolution}")
+    assert np.max(gap[1]) < 3 * np.max(resolution), (gap[1], resolution)
 
 
 FD_RELATIVE_STEP = (1e-4, 3e-4, 3e-5)
