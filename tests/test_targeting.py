@@ -19,6 +19,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -416,6 +417,32 @@ def test_batched_targeting_retargets_every_dispersed_sample(batched):
           f"iterations {res.iterations}")
     assert np.all(np.abs(rel) < BATCH_RTOL), rel
     assert 1 <= res.iterations.max() <= prep.problem.max_iterations
+
+
+def test_batched_targeting_flies_each_sample_with_its_monte_carlo_key(hohmann_spec, monkeypatch):
+    """Each retargeted sample flies the Program its Monte Carlo sample flies: its dispersed values and its trajectory
+    key (``dispersions.sample_key(seed, i)``, its sensors' noise). The batched evaluation is replaced by a recorder
+    that reports every sample converged, so nothing is compiled."""
+    from flightsim_jax.studies import dispersions as disp
+
+    dispersions = (disp.Normal("initial.speed", mode="scale", sigma=SPEED_SIGMA),)
+    prep, dset = tg.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
+    seen = {}
+
+    def recorder(x, values, keys, program, compiled, resolution):
+        seen.update(values=values, keys=keys)
+        b, m = x.shape[0], len(prep.problem.achieve)
+        return (jnp.zeros((b, m)), jnp.ones((b, m, x.shape[1])),
+                (jnp.zeros((b, m)), jnp.zeros(b, jnp.int32), jnp.ones(b, bool)))
+
+    monkeypatch.setattr(tg, "_batched_value_and_jacobian_forward", recorder)
+    indices = np.array([3, 8, 5])
+    res = tg.solve_batched(prep, dset, seed=11, indices=indices)
+    assert np.all(res.converged)
+    np.testing.assert_array_equal(np.asarray(seen["keys"]), np.asarray(disp.draw_keys(11, indices)))
+    np.testing.assert_array_equal(np.asarray(seen["values"][0]), np.asarray(disp.draw(dset, 11, indices)[0]))
+    program = disp.sample_program(dset.resolution, prep.program, [v[1] for v in seen["values"]], seen["keys"][1])
+    np.testing.assert_array_equal(np.asarray(program.key), np.asarray(disp.sample_key(11, 8)))
 
 
 # --- the notebook -------------------------------------------------------------------------------------------------

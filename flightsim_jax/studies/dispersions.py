@@ -465,6 +465,13 @@ def sample_key(seed, index) -> jax.Array:
     return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), index), jnp.uint32(TRAJECTORY_KEY))
 
 
+def sample_program(resolution, program, values, key):
+    """The Program one sample flies: the dispersed ``values`` (deck units, one array per path of ``resolution``)
+    applied, and ``key`` (its :func:`sample_key`) as its trajectory key, the key its sensors' noise is drawn from.
+    A Monte Carlo sample, its re-flight and its batched retargeting all fly this. Traceable."""
+    return eqx.tree_at(lambda p: p.key, resolution.apply(program, list(values)), jnp.asarray(key))
+
+
 @eqx.filter_jit
 def _keys(seed, indices):
     return jax.lax.map(lambda i: sample_key(seed, i), indices)

@@ -37,7 +37,6 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -48,7 +47,7 @@ from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
 from ..mission.spec import MissionSpec
 from .compilation_cache import cacheable, enable_compilation_cache
-from .dispersions import DispersionSet, draw, draw_keys, prepare
+from .dispersions import DispersionSet, draw, draw_keys, prepare, sample_program
 
 FORMAT = 1
 END_OF_FLIGHT = """The end of flight, one definition for the Monte Carlo's ``final.*``, LinCov's ``final.*``
@@ -149,7 +148,7 @@ class ChunkRunner:
         mu = program.models.gravity.mu()
 
         def one(values, key):  # each sample its own trajectory key (its sensors' noise): dispersions.sample_key
-            result = run_mission(eqx.tree_at(lambda p: p.key, resolution.apply(program, values), key))
+            result = run_mission(sample_program(resolution, program, values, key))
             end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
             return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
 
@@ -505,8 +504,8 @@ def rerun_sample(directory, sample: int, *, history: bool = True):
     row = {k: v[0] for k, v in rows(runner, [sample], sample // manifest["chunk"], values, result, elements).items()}
     program, flown = None, None
     if history:
-        program = runner.dset.resolution.apply(build_mission(spec), [jnp.asarray(v[0]) for v in values])
-        program = eqx.tree_at(lambda p: p.key, program, jnp.asarray(runner.keys(manifest["seed"], [sample])[0]))
+        program = sample_program(runner.dset.resolution, build_mission(spec), [jnp.asarray(v[0]) for v in values],
+                                 runner.keys(manifest["seed"], [sample])[0])
         flown = jax.block_until_ready(run_mission(program))
     return row, program, flown
 

@@ -58,6 +58,7 @@ from .._math.quaternion import safe_norm
 from ..executive import derivatives
 from ..executive.trajectory import SUMMARY, record_steps, run_mission, summary_value
 
+from . import dispersions as disp
 from .paths import Resolution, deck_value, resolve, with_deck_value
 
 STATE_QUANTITIES = {
@@ -713,13 +714,15 @@ BATCH_STATUS = {**STATUS, 1: "iteration budget spent", 2: "stalled (8 halvings o
 
 
 @eqx.filter_jit
-def _batched_value_and_jacobian_forward(x, values, program, c, dres):
-    return jax.vmap(lambda z, vals: _jacobian(z, dres.apply(program, list(vals)), c, "forward"))(x, values)
+def _batched_value_and_jacobian_forward(x, values, keys, program, c, dres):
+    return jax.vmap(lambda z, vals, key: _jacobian(z, disp.sample_program(dres, program, vals, key), c, "forward"))(
+        x, values, keys)
 
 
 @eqx.filter_jit
-def _batched_value_and_jacobian_reverse(x, values, program, c, dres):
-    return jax.vmap(lambda z, vals: _jacobian(z, dres.apply(program, list(vals)), c, "reverse"))(x, values)
+def _batched_value_and_jacobian_reverse(x, values, keys, program, c, dres):
+    return jax.vmap(lambda z, vals, key: _jacobian(z, disp.sample_program(dres, program, vals, key), c, "reverse"))(
+        x, values, keys)
 
 
 @jax.jit
@@ -766,8 +769,6 @@ class BatchedTargetingResult:
 def prepare_batched(spec, problem: TargetingProblem, dispersions=None):
     """``(Prepared, DispersionSet)``: the targeting problem (:func:`prepare`) and the deck's ``[[dispersions]]`` (or
     ``dispersions``) bound to the same Program (:func:`flightsim_jax.studies.dispersions.prepare`). No compile."""
-    from . import dispersions as disp
-
     prep = prepare(spec, problem)
     dset = disp.prepare(prep.spec, dispersions, prep.program)
     if not dset.paths:
@@ -781,7 +782,8 @@ def prepare_batched(spec, problem: TargetingProblem, dispersions=None):
 def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, max_passes=None,
                   max_halvings=8, callback=None) -> BatchedTargetingResult:
     """Retarget every dispersed sample (``indices``, or ``range(samples)``, of the study with root ``seed``: the
-    Monte Carlo study's draws) from the deck's values, all under one ``vmap``.
+    Monte Carlo study's draws and trajectory keys, :func:`~.dispersions.sample_program`) from the deck's values, all
+    under one ``vmap``.
 
     One compiled, vmapped :func:`_jacobian` (``jacfwd``/``jacrev`` as ``prep.mode``) evaluates the whole
     population per pass; the Gauss-Newton step is batched (``jnp.linalg.lstsq`` under ``vmap``). Per sample: a
@@ -790,8 +792,6 @@ def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, m
     or failed, and its later evaluations are at its frozen point. The iteration budget: ``max_passes`` batched
     evaluations (default ``2 x max_iterations``) and ``max_iterations`` accepted steps per sample.
     ``callback(pass, active, max_abs_residual)`` after each pass."""
-    from . import dispersions as disp
-
     if indices is None:
         indices = np.arange(int(samples))
     indices = np.asarray(indices, dtype=np.int64)
@@ -800,12 +800,13 @@ def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, m
     max_passes = 2 * max_iterations if max_passes is None else int(max_passes)
     dispersed = jax.device_get(disp.draw(dset, seed, indices))
     values_dev = tuple(jnp.asarray(v) for v in dispersed)
+    keys_dev = disp.draw_keys(seed, indices)  # each sample its Monte Carlo trajectory key (its sensors' noise)
     fn = _batched_value_and_jacobian_forward if prep.mode == "forward" else _batched_value_and_jacobian_reverse
     lower, upper = prep.lower[None, :], prep.upper[None, :]
 
     def evaluate(x):
-        r, jac, (ach, status, fired) = jax.device_get(fn(jnp.asarray(x), values_dev, prep.program, prep.compiled,
-                                                         dset.resolution))
+        r, jac, (ach, status, fired) = jax.device_get(fn(jnp.asarray(x), values_dev, keys_dev, prep.program,
+                                                         prep.compiled, dset.resolution))
         r, jac, ach = np.asarray(r), np.asarray(jac), np.asarray(ach)
         ok = (np.asarray(status) == 0) & np.asarray(fired) & np.all(np.isfinite(r), 1) & np.all(np.isfinite(jac), (1, 2))
         return r, jac, ach, ok
