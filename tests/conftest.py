@@ -44,8 +44,9 @@ if _CACHE:
 SLOWEST_FIRST = (
     "test_targeting.py",  # with test_mission_gradients.py and test_optimization.py: one work unit (SAME_PROCESS)
     "test_mission_gradients.py",
+    "test_mission.py",  # with test_six_dof.py and test_cli.py (SAME_PROCESS); before test_montecarlo.py, so that
+    # the bundled flight (output grid) is in the persistent cache when test_targeting.py's `flightsim run` needs it
     "test_montecarlo.py",
-    "test_mission.py",  # with test_six_dof.py and test_cli.py (SAME_PROCESS)
     "test_sampled.py",
     "test_executive.py",
     "test_models.py",
