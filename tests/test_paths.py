@@ -3,6 +3,7 @@ Program leaf it feeds, and ``Resolution.apply`` sets them so that the Program eq
 builds from the deck with the new values — checked here against ``build_mission`` of the edited deck."""
 
 from importlib import resources
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -129,6 +130,51 @@ def test_apply_differentiates(deck):
 ])
 def test_bad_paths_are_refused_naming_the_path(deck, path, message):
     spec, _, _ = deck
+    with pytest.raises(InputError, match=message) as err:
+        resolve(spec, [path])
+    assert str(err.value).startswith(path)
+
+
+RADAR_DECK = Path(__file__).parent / "data" / "radar_pass.toml"
+STATION_PATHS = ("tracking.stations.KWAJ.range_bias", "tracking.stations[1].latitude_deg",
+                 "tracking.stations.KWAJ.elevation_sigma_deg")
+
+
+@pytest.fixture(scope="module")
+def radar_deck():
+    spec = load_deck(RADAR_DECK)
+    return spec, build_mission(spec), resolve(spec, STATION_PATHS)
+
+
+def test_station_paths_feed_the_ground_radar(radar_deck):
+    """A ground station's numbers are study inputs like any other (a tracking error analysis disperses the radars'
+    biases and noise, or a site's survey): each path feeds its station's entry of the tracking model, in radians
+    where the deck gives degrees, and apply equals input processing of the edited deck."""
+    spec, program, res = radar_deck
+    fed = dict(zip(res.paths, res.fed))
+    assert fed["tracking.stations.KWAJ.range_bias"] == (".models.tracking.range_bias", ".table.tracking.range_bias")
+    assert all(k.endswith("tracking.latitude") for k in fed["tracking.stations[1].latitude_deg"])
+    values = [np.asarray(16.5), np.asarray(5.25), np.asarray(0.02)]
+    edited = spec
+    for path, value in zip(STATION_PATHS, values):
+        edited = with_deck_value(edited, path, value)
+    got = jax.jit(res.apply)(program, values)
+    assert _worst_gap(build_mission(edited), got) < 6e-16  # measured 1.9e-16 (a latitude: deg2rad of the nominal, plus the difference)
+    np.testing.assert_array_equal(np.asarray(got.models.tracking.range_bias), [16.5, 0.0])
+    np.testing.assert_allclose(np.asarray(got.models.tracking.latitude), np.deg2rad([8.0, 5.25]), rtol=1e-15)
+
+
+@pytest.mark.parametrize("path, message", [
+    ("tracking.stations.KWAJX.range_bias", "no station 'KWAJX'.*did you mean 'KWAJ'"),
+    ("tracking.stations[2].range_bias", "the deck has 2 stations"),
+    ("tracking.stations.KWAJ.name", "static"),
+    ("tracking.stations.KWAJ.period", "sample period is static"),
+    ("tracking.stations.KWAJ.range_bais", "no key 'range_bais'.*did you mean 'range_bias'"),
+    ("tracking.stations.GUAM.range_bias", "not given at tracking.stations\\[1\\] \\(GUAM\\)"),
+    ("tracking.KWAJ.range_bias", "expected tracking.stations.NAME.KEY"),
+])
+def test_bad_station_paths_are_refused_naming_the_path(radar_deck, path, message):
+    spec, _, _ = radar_deck
     with pytest.raises(InputError, match=message) as err:
         resolve(spec, [path])
     assert str(err.value).startswith(path)

@@ -7,6 +7,7 @@ A study (Monte Carlo, targeting, sensitivities) varies inputs named as in the de
     events.E4.propulsion.thrust_vac  events[3].propulsion.thrust_vac
     events.E6.guidance.pitch_deg     events.E1.mass.dry_masses[2]
     events.E7.criteria[0].target     events.E5.delta_v[0]   events.E5.delta_mass
+    tracking.stations.KWAJ.range_bias    tracking.stations[1].latitude_deg
 
 ``[i]`` selects one element (flat, row-major index) of an array value; without it the path names the whole
 value. The value must be given in the deck at that place; values are in deck units (degrees for ``*_deg``).
@@ -36,6 +37,7 @@ from ..dynamics.vector_field import SLOTS
 from ..executive.program import Program
 from ..mission.build import build_mission, initial_state_of, launch_frame_of
 from ..mission.spec import MissionSpec
+from ..tracking.deck import STATION_KEYS
 
 _SEGMENT = re.compile(r"^([^.\[\]]+)((?:\[\d+\])*)$")
 _STATIC_ROOTS = {"solver": "solver settings", "output": "output settings", "mission": "mission metadata"}
@@ -54,7 +56,7 @@ class _Where:
     """Where a path points in a :class:`MissionSpec`: ``kind`` and its keys, and the flat element ``index``
     (``None``: the whole value)."""
 
-    kind: str  # "initial" | "table" | "param" | "criterion" | "event"
+    kind: str  # "initial" | "table" | "param" | "criterion" | "event" | "station"
     keys: tuple
     index: int | None
 
@@ -83,7 +85,7 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
     root, root_idx = segs[0]
     if root in _STATIC_ROOTS:
         raise deck_error(path, f"{_STATIC_ROOTS[root]} are static (they shape the compiled program); only numeric "
-                         "inputs under initial, tables and events can be varied")
+                         "inputs under initial, tables, events and tracking can be varied")
     if root == "initial":
         if len(segs) != 2 or root_idx:
             raise deck_error(path, "expected initial.KEY or initial.KEY[i]")
@@ -104,9 +106,11 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
             raise deck_error(path, f"a table has values and breakpoints, not {field!r}"
                              f"{did_you_mean(field, ('values', 'breakpoints'))}")
         return _Where("table", (name, field), _one_index(path, idx))
+    if root == "tracking":
+        return _locate_station(spec, path, segs, root_idx)
     if root != "events":
-        raise deck_error(path, f"unknown root {root!r} (expected initial, tables or events)"
-                         f"{did_you_mean(root, ('initial', 'tables', 'events'))}")
+        raise deck_error(path, f"unknown root {root!r} (expected initial, tables, events or tracking)"
+                         f"{did_you_mean(root, ('initial', 'tables', 'events', 'tracking'))}")
     names = [e.name for e in spec.events]
     if root_idx:
         k, rest = _one_index(path, root_idx), segs[1:]
@@ -169,12 +173,46 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
     return _Where("param", (k, head, key), _one_index(path, idx))
 
 
+def _locate_station(spec: MissionSpec, path: str, segs, root_idx) -> _Where:
+    """``tracking.stations.NAME.KEY`` or ``tracking.stations[i].KEY``: a numeric key of a ground station."""
+    if root_idx or len(segs) < 2 or segs[1][0] != "stations":
+        raise deck_error(path, "expected tracking.stations.NAME.KEY or tracking.stations[i].KEY")
+    names = [st.get("name") for st in spec.tracking]
+    if segs[1][1]:
+        i, rest = _one_index(path, segs[1][1]), segs[2:]
+        if i >= len(names):
+            raise deck_error(path, f"tracking.stations[{i}]: the deck has {len(names)} stations")
+    else:
+        if len(segs) < 3 or segs[2][1]:
+            raise deck_error(path, "expected tracking.stations.NAME.KEY or tracking.stations[i].KEY")
+        if segs[2][0] not in names:
+            raise deck_error(path, f"no station {segs[2][0]!r} (stations: {names}){did_you_mean(segs[2][0], names)}")
+        i, rest = names.index(segs[2][0]), segs[3:]
+    if len(rest) != 1 or rest[0][1]:
+        raise deck_error(path, "expected one numeric key of the station, e.g. range_bias")
+    key = rest[0][0]
+    if key == "name":
+        raise deck_error(path, "a station's name is static (it names the outputs)")
+    if key == "period":
+        raise deck_error(path, "a station's sample period is static (the output grid holds a whole number of them)")
+    if key not in STATION_KEYS:
+        raise deck_error(path, f"a station has no key {key!r} (keys: {sorted(STATION_KEYS)})"
+                         f"{did_you_mean(key, STATION_KEYS)}")
+    if key not in spec.tracking[i]:
+        raise deck_error(path, f"not given at tracking.stations[{i}] ({names[i]}) (given: {sorted(spec.tracking[i])}; a "
+                         f"study varies values the deck gives)")
+    return _Where("station", (i, key), None)
+
+
 def _raw(spec: MissionSpec, w: _Where):
     """The deck's value (whole) at ``w``."""
     if w.kind == "initial":
         return spec.initial[w.keys[0]]
     if w.kind == "table":
         return spec.tables[w.keys[0]][w.keys[1]]
+    if w.kind == "station":
+        i, key = w.keys
+        return spec.tracking[i][key]
     event = spec.events[w.keys[0]]
     if w.kind == "criterion":
         return getattr(event.criteria[w.keys[1]], w.keys[2])
@@ -191,6 +229,11 @@ def _replace_raw(spec: MissionSpec, w: _Where, new) -> MissionSpec:
     if w.kind == "table":
         name, field = w.keys
         return dataclasses.replace(spec, tables={**spec.tables, name: {**spec.tables[name], field: new}})
+    if w.kind == "station":
+        i, key = w.keys
+        stations = list(spec.tracking)
+        stations[i] = {**stations[i], key: new}
+        return dataclasses.replace(spec, tracking=tuple(stations))
     k = w.keys[0]
     event = spec.events[k]
     if w.kind == "criterion":
