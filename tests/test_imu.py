@@ -145,7 +145,7 @@ def _true_angle_increments(res, times):
 def test_error_free_imu_measures_the_true_increments(flown):
     """Delta-angles equal the exact integral of the body rate over each IMU interval (through the event at 1.1 s,
     which restarts the control's clock and not the IMU's), delta-velocities the constant specific force times the
-    period. Measured: 5.4e-17 rad and 8.9e-16 m/s at most (rtol 1e-12)."""
+    period. Measured: 6.9e-16 rad and 4.4e-16 m/s at most (rtol 1e-12; about one Tsit5 step per interval)."""
     program, res = flown
     assert int(res.status) == 0
     t = np.asarray(program.grid)
@@ -153,8 +153,10 @@ def test_error_free_imu_measures_the_true_increments(flown):
     ref, j = _true_angle_increments(res, t[flying])
     dtheta = np.asarray(res.history["discrete.sensors.dtheta"])[flying]
     dv = np.asarray(res.history["discrete.sensors.dv"])[flying]
-    np.testing.assert_allclose(dtheta, ref, rtol=0, atol=2e-16)
-    np.testing.assert_allclose(dv[j > 0], np.broadcast_to(F_BODY / 64, dv[j > 0].shape), rtol=0, atol=3e-15)
+    print(f"delta-angles: {np.max(np.abs(dtheta - ref)):.3g} rad; delta-velocities: "
+          f"{np.max(np.abs(dv[j > 0] - F_BODY / 64)):.3g} m/s")
+    np.testing.assert_allclose(dtheta, ref, rtol=0, atol=2.1e-15)
+    np.testing.assert_allclose(dv[j > 0], np.broadcast_to(F_BODY / 64, dv[j > 0].shape), rtol=0, atol=1.4e-15)
     assert np.max(np.abs(ref)) > 1e-3  # the body turns: the check is not of zeros
 
 

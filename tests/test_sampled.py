@@ -97,8 +97,8 @@ def _segments(res):
 def test_pi_loop_matches_the_exact_zero_order_hold_solution(flown):
     """At every grid point (1/128 s; the first 36 sample instants lie on it) the body rates equal the exact
     sampled-data solution, through the event at 1.1 s where the gains change and the sample clock restarts
-    (``t_ref`` = the event time). Required 1e-10; measured 2.3e-14 rad/s at most (rtol 1e-12), 2.2e-15 at the
-    end."""
+    (``t_ref`` = the event time). Required 1e-10; measured 1.3e-13 rad/s at most (rtol 1e-12, atol 1e-13; about
+    one Tsit5 step per 1/32 s interval), 2.8e-14 at the end."""
     program, res = flown
     assert int(res.status) == 0
     t = np.asarray(program.grid)
@@ -106,22 +106,22 @@ def test_pi_loop_matches_the_exact_zero_order_hold_solution(flown):
     w_ref, _, samples = zoh_reference(_segments(res), 1 / 32, C, t[flying])
     w = np.asarray(res.history["body_rates"])[flying]
     assert len(samples) == 36 + 29  # 0 ... 35/32 s, then 1.1 + j/32 s below 2 s
-    np.testing.assert_allclose(w, w_ref, rtol=0, atol=7e-14)
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=4e-13)
     # and at the end of the flight (2.0 s, between samples)
     w_end, _, _ = zoh_reference(_segments(res), 1 / 32, C, np.array([float(res.t_final)]))
-    np.testing.assert_allclose(np.asarray(res.y_final.w), w_end[0], rtol=0, atol=7e-15)
+    np.testing.assert_allclose(np.asarray(res.y_final.w), w_end[0], rtol=0, atol=8.5e-14)
 
 
 def test_outputs_are_held_between_samples(flown):
     """The control moment on the grid is the value computed at the last sample instant at or before it: constant
     over each sample interval (four grid points each), changing only at the sample instants, equal to the exact
-    solution's ``u_k`` (measured: to 8.9e-16 N m)."""
+    solution's ``u_k`` (measured: to 1.5e-14 N m)."""
     program, res = flown
     t = np.asarray(program.grid)
     flying = t <= float(res.t_final)
     _, u_ref, _ = zoh_reference(_segments(res), 1 / 32, C, t[flying])
     u = np.asarray(res.history["control.moment_body"])[flying]
-    np.testing.assert_allclose(u, u_ref, rtol=0, atol=3e-15)
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=4.5e-14)
     first = t[flying] < float(res.event_time[1])  # the first segment: samples at k/32 s
     changes = np.flatnonzero(np.any(np.diff(u[first], axis=0) != 0.0, axis=1)) + 1
     assert np.all(np.isclose((t[flying][first][changes] * 32) % 1.0, 0.0))  # changes only at sample instants
@@ -151,7 +151,7 @@ def test_a_criterion_on_a_held_output_fires_at_the_sample_instant_it_jumps(spec)
     """"end" on the held x moment, ``control.moment_body[0]`` falling through -0.1 N m: between samples the moment
     is constant, so no solve sees it cross; it jumps past the target at the first sample instant (after the gain
     change at 1.1 s) where the exact law's ``u_k <= -0.1``, 1.38125 s, and the event fires there, at the instant,
-    with the rates of the exact solution (measured: the instant exactly, the rates to 1.1e-16 rad/s). Without the
+    with the rates of the exact solution (measured: the instant exactly, the rates to 6.0e-15 rad/s). Without the
     check after the samples the event never fired (status 1)."""
     end = spec.events[2]
     criterion = dataclasses.replace(end.criteria[0], quantity="control.moment_body[0]", target=HELD_MOMENT_TARGET,
@@ -168,7 +168,7 @@ def test_a_criterion_on_a_held_output_fires_at_the_sample_instant_it_jumps(spec)
     print(f"event time - sample instant: {float(res.event_time[2]) - t_jump:.3g} s; rates - exact: "
           f"{np.max(np.abs(res.log.minus.w[2] - w_jump)):.3g} rad/s")
     assert float(res.event_time[2]) == pytest.approx(t_jump, abs=1e-12)
-    np.testing.assert_allclose(res.log.minus.w[2], w_jump, rtol=0, atol=3.5e-16)
+    np.testing.assert_allclose(res.log.minus.w[2], w_jump, rtol=0, atol=1.8e-14)
 
 
 def test_a_vector_criterion_is_refused_with_its_components_named(spec):
