@@ -76,8 +76,8 @@ SLOWEST_FIRST = (
     "test_optimization.py",
 )
 """Test files by decreasing time (``pytest --durations``, summed per file or group, 2 workers, cold cache: the
-derivatives group ~800 s, Monte Carlo ~300 s, the mission group ~270 s, ... tvc 28 s), the rest after them in name
-order."""
+derivatives group ~480 s, the mission group ~180 s, Monte Carlo ~150 s, sampled ~150 s, ... tvc 23 s), the rest after
+them in name order; the mission group goes before Monte Carlo for the persistent cache (see its entry)."""
 
 
 SAME_PROCESS = {"test_targeting.py": "derivatives", "test_mission_gradients.py": "derivatives",
