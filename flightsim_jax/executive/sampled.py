@@ -28,7 +28,8 @@ the phase loop, at time ``t``:
    last of them, a boundary that is no sample instant: the next iteration samples nothing and goes on. Its first
    step is the whole interval, or twice the previous interval's mean accepted step where that is shorter (in a
    phase's first interval: ``INITIAL_STEP``): a loop whose intervals need one step each takes one step each (the
-   6DOF ascent to E5: 23,339 steps instead of 46,675 from ``INITIAL_STEP`` in every interval, 1.7 s instead of 3.0).
+   6DOF ascent to E5: 23,346 steps instead of 46,675 from ``INITIAL_STEP`` in every interval; in one paired
+   measurement 1.7 s of run time instead of 3.0).
 
 The loop ends when the event fires, ``t_max`` is reached, an interval solve fails, or the interval budget
 ``Layout.max_intervals`` is spent (reported as the phase's step budget exceeded). It is
