@@ -450,9 +450,11 @@ def _data_region(events, sel: _Selection):
     events (``table``), with the leaves each event sets (``mask``) and the values it supplies itself
     (``from_event`` codes). Returns ``(table, mask, from_event, models after the first event)``."""
     running, captured_running = {}, {}
+    instances = {}  # (slot, model) -> the candidate as it stands, rebuilt only at the events that give it values
     per_event_models, per_event_mask, per_event_code = [], [], []
     for k, e in enumerate(events):
         for key, (given_k, captured_k) in sel.given[k].items():
+            instances.pop(key, None)
             running.setdefault(key, {}).update(given_k)
             captured_running.setdefault(key, {})
             for f in given_k:  # an explicit value ends an earlier "from the event" rule; a new rule starts one
@@ -462,7 +464,8 @@ def _data_region(events, sel: _Selection):
         for slot in SLOTS:
             insts, masks, codes_ = [], [], []
             for name in sel.candidates[slot]:
-                inst, fields_set, codes = _candidate_after_event(sel, k, slot, name, running, captured_running)
+                inst, fields_set, codes = _candidate_after_event(sel, k, slot, name, running, captured_running,
+                                                                 instances)
                 insts.append(inst)
                 masks.append(_leaf_flags(inst, fields_set))
                 codes_.append(_leaf_codes(inst, codes))
@@ -480,9 +483,10 @@ def _data_region(events, sel: _Selection):
         raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity' needs a state "
                          "before the event; use 'launch' at the first event")
 
-    def stack(trees):  # stacked in NumPy, one device array per leaf (eager jnp.stack per leaf costs ~0.2 s)
-        trees = [_table_names_of(trees[0], t) for t in trees]
-        return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
+    def stack(trees):  # stacked in NumPy, moved to the device in one call (eager jnp.stack per leaf costs ~0.2 s)
+        first = jax.tree.structure(trees[0])
+        trees = [t if jax.tree.structure(t) == first else _table_names_of(trees[0], t) for t in trees]
+        return jax.device_put(jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees))
 
     return stack(per_event_models), stack(per_event_mask), stack(per_event_code), per_event_models[0]
 
@@ -496,14 +500,18 @@ def _table_names_of(first, tree):
                         first, tree, is_leaf=is_table)
 
 
-def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_running):
+def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_running, instances):
     """Candidate model ``name`` of ``slot`` as it stands after event ``k`` (before it is first set: its first
-    values), the fields event ``k`` sets in it, and the FROM_EVENT codes of the values the event supplies."""
+    values), the fields event ``k`` sets in it, and the FROM_EVENT codes of the values the event supplies.
+    ``instances``: the candidates built so far, by ``(slot, name)``, reused while no event changes their values
+    (building a model runs its checks eagerly: most of input processing's time on a many-event deck)."""
     cls = MODELS[slot][name]
     key = (slot, name)
     params = dict(sel.first_complete.get(key, {}))
     params.update(running.get(key, {}))
-    inst = _instantiate(f"{slot}.{name}", cls, params)
+    if key not in instances:
+        instances[key] = _instantiate(f"{slot}.{name}", cls, params)
+    inst = instances[key]
     chosen = sel.selects[k].get(slot) == name
     given, captured = sel.given[k].get(key, ({}, {}))
     fields_set = set(given)
