@@ -7,7 +7,9 @@ loadfile`` they run in different processes, which share nothing in memory. JAX's
 directory (``.pytest_cache/jax``, or ``$FLIGHTSIM_TEST_JAX_CACHE``; set it to an empty string to turn the cache
 off). JAX writes no entry for a program that holds a host callback, and equinox's runtime checks (``error_if``,
 inside diffrax: the sign of ``dt0``, the save times lying in ``[t0, t1]``) are host callbacks on CPU unless
-``EQX_ON_ERROR=nan`` (DESIGN 7), so the tests run with it: a failed check then returns NaN instead of raising.
+``EQX_ON_ERROR=nan`` (DESIGN 7), so the tests run with it (set before equinox is imported, which reads it then;
+until stop 17 it was set after, and only the subprocesses had it): a failed check then returns NaN instead of
+raising.
 No test expects such a runtime error (bad input is refused by :class:`~flightsim_jax.InputError` before any
 compile, and the executive runs its solves with ``throw=False`` and reports a status); a check that did fire
 would surface as NaN in the results, which the tests' assertions do not pass. Both are exported to the
@@ -25,15 +27,18 @@ adds to ``XLA_FLAGS`` before any computation (subprocesses inherit it): compiles
 scheduler hook): the persistent cache shares only XLA's part of a compile between processes, not the tracing,
 which is most of a derivative program's cost (the Hohmann deck's reverse-mode flight: 85 CPU s of tracing, 42 s of
 XLA). Targeting, optimisation and the mission-gradient tests differentiate the same missions through the same
-compiled derivative programs (:mod:`flightsim_jax.executive.derivatives`).
+compiled derivative programs (:mod:`flightsim_jax.executive.derivatives`), which are also exported traced into the
+cache directory (:mod:`flightsim_jax._export_cache`): the command-line subprocesses of those tests load them.
 """
 
 import os
 from pathlib import Path
 
+# before equinox is imported (by the package, next): equinox reads it once, at import
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+
 import flightsim_jax._config  # noqa: E402,F401  (float64, and XLA's flags before any computation: see XLA flags)
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")
 _CACHE = os.environ.setdefault("FLIGHTSIM_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".pytest_cache"
                                                                 / "jax"))
 if _CACHE:

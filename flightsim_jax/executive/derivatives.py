@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._config import require_float64
+from .._export_cache import traced_once
 from .program import Program
 from .trajectory import MissionResult, StepRecord, _run
 
@@ -69,7 +70,7 @@ def replay(program: Program, record: StepRecord) -> MissionResult:
     """The flight on ``record``'s steps, with the models in force at every event logged: the flight that
     :func:`flight_jvp` and :func:`flight_vjp` differentiate."""
     require_float64()
-    return _run(program, None, diffrax.RecursiveCheckpointAdjoint(), record, True)[0]
+    return _REPLAY(program, None, diffrax.RecursiveCheckpointAdjoint(), record, True)[0]
 
 
 @eqx.filter_jit
@@ -85,6 +86,13 @@ def _vjp(diff, rest, record, cotangents):
     primal, pull, aux = jax.vjp(lambda d: _flight(d, rest, record, diffrax.RecursiveCheckpointAdjoint()), diff,
                                 has_aux=True)
     return primal, jax.vmap(lambda c: pull(c)[0])(cotangents), aux
+
+
+_REPLAY = traced_once("derivatives.replay", _run)
+_JVP = traced_once("derivatives.flight_jvp", _jvp)
+_VJP = traced_once("derivatives.flight_vjp", _vjp)
+"""The shared programs, each traced once per mission structure across processes while a compilation cache is on
+(:mod:`flightsim_jax._export_cache`)."""
 
 
 def _pad(stacked):
@@ -113,7 +121,7 @@ def flight_jvp(program: Program, record: StepRecord, tangents) -> tuple[MissionR
     Program's float leaves (``eqx.filter(program, eqx.is_inexact_array)``'s structure) with a leading axis of
     directions. Returns ``(result, tangents)``: the tangents are those of the result's float leaves but the logged
     summaries (None elsewhere), with the same leading axis."""
-    return _in_chunks(_jvp, program, record, tangents)
+    return _in_chunks(_JVP, program, record, tangents)
 
 
 def flight_vjp(program: Program, record: StepRecord, cotangents) -> tuple[MissionResult, Program]:
@@ -122,7 +130,7 @@ def flight_vjp(program: Program, record: StepRecord, cotangents) -> tuple[Missio
     reverse pass per :data:`DIRECTIONS` cotangents. Every output's cotangent is back-propagated (they are data): on
     the bundled mission the program costs 287 CPU s to compile, against 225 s for a ``jacrev`` of the final state
     alone, and holding the logged models out of it (for studies that read no logged quantity) saved 3 %."""
-    return _in_chunks(_vjp, program, record, cotangents)
+    return _in_chunks(_VJP, program, record, cotangents)
 
 
 @eqx.filter_jit

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from .._config import require_float64
+from .._export_cache import traced_once
 from .._math.quaternion import quat_from_dcm, safe_unit
 from ..dynamics import vector_field
 from ..dynamics.state import State
@@ -356,7 +357,7 @@ def record_steps(program: Program) -> tuple[MissionResult, StepRecord]:
     ``(result, record)``. ``run_mission(p, steps=record)`` then flies the mission again on those steps, for any
     ``p`` near ``program`` (same structure)."""
     require_float64()
-    result, sizes = _run(jax.lax.stop_gradient(program), None, diffrax.RecursiveCheckpointAdjoint(), "record")
+    result, sizes = _RECORD(jax.lax.stop_gradient(program), None, diffrax.RecursiveCheckpointAdjoint(), "record")
     return result, StepRecord(sizes)
 
 
@@ -468,6 +469,11 @@ def _run(program: Program, progress, adjoint, steps=None, log_models=False):
     log = EventLog(index, time, minus, plus, sm, sp, num_steps, result_codes,
                    phase_models if log_models else None, plus_models)
     return MissionResult(status, t_f, y_f, fired, event_time, log, program.grid, history), recorded
+
+
+_RECORD = traced_once("trajectory.record_steps", _run)
+""":func:`record_steps`'s flight, traced once per mission structure across processes while a compilation cache is on
+(:mod:`flightsim_jax._export_cache`)."""
 
 
 def _history_outputs(program: Program, states, owner, phase_models):

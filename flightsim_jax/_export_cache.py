@@ -1,0 +1,148 @@
+"""Traced programs kept on disk across processes (``jax.export``), beside the persistent compilation cache.
+
+JAX's persistent compilation cache (:mod:`flightsim_jax.studies.compilation_cache`) spares a new process XLA's part
+of a compile, not the tracing: for a mission's derivative programs that is most of the cost (the bundled deck's
+reverse-mode flight: ~65-95 s of tracing against ~150 s of XLA; its forward-mode Jacobian ~17 s against ~40 s). A
+program wrapped with :func:`traced_once` is traced once per argument structure and exported (``jax.export``: its
+StableHLO, serialised) into ``<cache>/exported/``; a later process with the same structure deserialises it and
+only compiles, which the compilation cache then answers too. The result is the same program, so the same numbers.
+
+Active while a persistent compilation cache directory is configured (``jax_compilation_cache_dir``: the studies and
+the study commands set it, :func:`~flightsim_jax.studies.compilation_cache.enable_compilation_cache`) and equinox's
+runtime checks return NaN instead of calling back to the host (``EQX_ON_ERROR=nan``, as study programs are traced:
+:func:`~flightsim_jax.studies.compilation_cache.cacheable`); otherwise the wrapped function is called as it is.
+Serialisation needs the ``flatbuffers`` package (a dependency). An entry's key is a SHA-256 of everything the traced program depends on: the
+program's name, the package's source files, the versions of JAX, jaxlib, diffrax, equinox and optimistix, the
+backend and its device count, float64, equinox's runtime-error mode, and the arguments' structure with every array's
+shape and dtype and every other leaf's value. Arguments whose structure names an object only by its address
+(``<function f at 0x...>``: a closure, a ``Partial`` of a function) have no stable key and are traced as usual, as is
+a program that cannot be exported (with a warning naming it).
+"""
+
+import functools
+import hashlib
+import os
+import pickle
+import re
+import tempfile
+import warnings
+from importlib import metadata
+from pathlib import Path
+
+import equinox as eqx
+import jax
+
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+_VERSIONED = ("jax", "jaxlib", "diffrax", "equinox", "optimistix")
+_UNEXPORTABLE = object()
+_loaded = {}  # key -> (jitted call of the exported program, output skeleton) or _UNEXPORTABLE, for this process
+
+
+@functools.cache
+def _source_digest() -> str:
+    """SHA-256 of the package's Python sources (their paths and bytes)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _directory():
+    path = jax.config.jax_compilation_cache_dir
+    return None if not path else Path(path) / "exported"
+
+
+def program_key(name: str, args) -> str | None:
+    """The cache key of program ``name`` called with ``args`` (see the module docstring), or None when some part of
+    the arguments has no stable description."""
+    import equinox._errors as eqx_errors
+
+    leaves, treedef = jax.tree.flatten(args)
+    described = [f"{a.dtype}{a.shape}{getattr(a, 'weak_type', False)}" if eqx.is_array(a) else f"={a!r}"
+                 for a in leaves]
+    text = "\n".join([name, str(treedef), *described])
+    if _ADDRESS.search(text):
+        return None
+    context = [*_context(), f"x64 {jax.config.jax_enable_x64}", f"EQX_ON_ERROR {eqx_errors.EQX_ON_ERROR}"]
+    return hashlib.sha256("\n".join(context + [text]).encode()).hexdigest()
+
+
+@functools.cache
+def _context():
+    devices = jax.devices()
+    return (_source_digest(), *(f"{p} {metadata.version(p)}" for p in _VERSIONED),
+            f"{devices[0].platform} x{len(devices)}")
+
+
+def _export(fn, args, directory: Path, key: str):
+    """Trace ``fn(*args)``, export it, write it under ``directory``; returns the loaded entry."""
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    outputs = {}
+
+    def flat(*flat_leaves):
+        out = fn(*eqx.combine(jax.tree.unflatten(treedef, flat_leaves), static))
+        out_dynamic, out_static = eqx.partition(out, eqx.is_array)
+        out_leaves, out_treedef = jax.tree.flatten(out_dynamic)
+        # the output's structure, picklable: its static part, and its arrays' tree with integer leaves
+        outputs["skeleton"] = (jax.tree.unflatten(out_treedef, list(range(len(out_leaves)))), out_static)
+        return out_leaves
+
+    specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=getattr(a, "weak_type", False)) for a in leaves]
+    try:
+        exported = jax.export.export(jax.jit(flat))(*specs)
+        serialized = exported.serialize()
+        skeleton = pickle.dumps(outputs["skeleton"])
+    except Exception as err:  # noqa: BLE001 - a host callback, flatbuffers missing, an unpicklable output
+        warnings.warn(f"{key[:12]} ({fn.__name__}) is traced in every process: it cannot be exported ({err!r:.200})",
+                      stacklevel=3)
+        return _UNEXPORTABLE
+    directory.mkdir(parents=True, exist_ok=True)
+    for suffix, data in ((".out", skeleton), (".stablehlo", serialized)):  # the program last: it marks the entry
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{key}{suffix}.")  # a name of its own: other processes
+        with os.fdopen(fd, "wb") as f:  # may be writing the same entry
+            f.write(data)
+        os.replace(tmp, directory / f"{key}{suffix}")
+    return jax.jit(exported.call), outputs["skeleton"]
+
+
+def _load(directory: Path, key: str):
+    """The entry of ``key`` from ``directory``, or None where there is none (or it cannot be read: it is then written
+    again)."""
+    program, skeleton = directory / f"{key}.stablehlo", directory / f"{key}.out"
+    if not (program.exists() and skeleton.exists()):
+        return None
+    try:
+        exported = jax.export.deserialize(bytearray(program.read_bytes()))
+        return jax.jit(exported.call), pickle.loads(skeleton.read_bytes())
+    except Exception:  # noqa: BLE001 - a damaged entry is replaced
+        return None
+
+
+def traced_once(name: str, fn):
+    """``fn`` (a pure function of pytrees: its array leaves are the inputs, every other leaf is static), traced at most
+    once per argument structure across processes while a compilation cache directory is configured (module
+    docstring); ``name`` identifies the program in the key."""
+
+    import equinox._errors as eqx_errors  # the runtime-error mode error_if reads when it is traced
+
+    @functools.wraps(fn)
+    def call(*args):
+        # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported
+        directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" else None
+        key = None if directory is None else program_key(name, args)
+        if key is None:
+            return fn(*args)
+        entry = _loaded.get(key)
+        if entry is None:
+            entry = _load(directory, key) or _export(fn, args, directory, key)
+            _loaded[key] = entry
+        if entry is _UNEXPORTABLE:
+            return fn(*args)
+        compiled, (out_tree, out_static) = entry
+        out_leaves = compiled(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
+        return eqx.combine(jax.tree.unflatten(jax.tree.structure(out_tree), out_leaves), out_static)
+
+    return call
