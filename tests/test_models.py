@@ -36,7 +36,7 @@ import flightsim_jax.environment as fenv
 import flightsim_jax.gnc as fgnc
 import flightsim_jax.tracking as ftrk
 import flightsim_jax.vehicle as fveh
-from flightsim_jax import InputError, Table1D
+from flightsim_jax import InputError, Table1D, Table2D
 from flightsim_jax._math.quaternion import quat_multiply
 from flightsim_jax.dynamics import (
     NewtonECI,
@@ -329,6 +329,17 @@ REGISTRY = [
           LaunchVehicleAerodynamics(
               cn_alpha=Table1D([0.0, 0.8, 1.2, 3.0], [2.8, 3.0, 3.6, 3.1], "cn_alpha"),
               x_cp=Table1D([0.0, 0.8, 1.5, 3.0], [-12.0, -11.0, -13.0, -14.0], "x_cp"),
+              ca=Table1D([0.0, 0.7, 1.1, 3.0], [0.3, 0.35, 0.6, 0.4], "ca"), area=a(21.0), length=a(42.0),
+              cmq=a(-25.0)),
+          _aero_cg_call, AERO_CG_X),
+    Entry("aero-launchvehicle-alpha",  # Mach 0.84, α_t 4.9 deg: inside a cell of both 2-D tables
+          LaunchVehicleAerodynamics(
+              cn_alpha=Table2D([0.0, 0.8, 1.2, 3.0], [0.0, 0.05, 0.15, 0.4],
+                               [[2.8, 2.9, 3.3, 4.4], [3.0, 3.1, 3.6, 4.8], [3.6, 3.7, 4.1, 5.0], [3.1, 3.2, 3.5, 4.2]],
+                               "cn_alpha"),
+              x_cp=Table2D([0.0, 0.8, 1.5, 3.0], [0.0, 0.06, 0.2, 0.5],
+                           [[-12.0, -11.8, -11.0, -10.0], [-11.0, -10.9, -10.2, -9.4], [-13.0, -12.7, -12.0, -11.0],
+                            [-14.0, -13.8, -13.1, -12.2]], "x_cp"),
               ca=Table1D([0.0, 0.7, 1.1, 3.0], [0.3, 0.35, 0.6, 0.4], "ca"), area=a(21.0), length=a(42.0),
               cmq=a(-25.0)),
           _aero_cg_call, AERO_CG_X),

@@ -8,15 +8,16 @@ of which events set which leaves, so that ``params = where(mask[k], table[k], pa
 
 import dataclasses
 import numbers
-from types import MappingProxyType
+import typing
+from types import MappingProxyType, UnionType
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError, deck_error, did_you_mean
-from .._math.interp import Table1D
+from .._checks import InputError, check_increasing, deck_error, did_you_mean
+from .._math.interp import AbstractTable, Table1D, Table2D
 from .._math.quaternion import quat_multiply
 from ..dynamics.state import State, initial_state
 from ..dynamics.vector_field import SLOTS, Models
@@ -100,19 +101,34 @@ def _numbers(path, value, shape=None):
     return arr
 
 
-def _table1d(path, value):
-    """``{breakpoints = [...], values = [...]}`` -> :class:`Table1D` (breakpoints strictly increasing)."""
+TABLE_KEYS = ("breakpoints", "breakpoints_2", "breakpoints_2_deg", "values")
+"""The keys of a deck table: ``breakpoints`` and ``values`` (a :class:`Table1D`), and ``breakpoints_2`` (or
+``breakpoints_2_deg``, in degrees) for a :class:`Table2D` with ``values`` of one row per breakpoint and one column
+per ``breakpoints_2`` element."""
+
+
+def _table(path, value):
+    """``{breakpoints = [...], values = [...]}`` -> :class:`Table1D`; with ``breakpoints_2 = [...]`` (or
+    ``breakpoints_2_deg``, converted to radians) and ``values = [[...], ...]`` of shape ``(n1, n2)`` ->
+    :class:`Table2D`. Breakpoints strictly increasing (in the deck's units, so a complaint names the deck key)."""
     if not isinstance(value, dict):
         raise deck_error(path, f"expected a table {{breakpoints = [...], values = [...]}}, got {value!r}")
     for key in value:
-        if key not in ("breakpoints", "values"):
-            raise deck_error(f"{path}.{key}", f"unknown key (a table has breakpoints, values)"
-                             f"{did_you_mean(key, ('breakpoints', 'values'))}")
+        if key not in TABLE_KEYS:
+            raise deck_error(f"{path}.{key}", f"unknown key (a table has {', '.join(TABLE_KEYS)})"
+                             f"{did_you_mean(key, TABLE_KEYS)}")
     for key in ("breakpoints", "values"):
         if key not in value:
             raise deck_error(f"{path}.{key}", "missing")
-    return Table1D(_numbers(f"{path}.breakpoints", value["breakpoints"]), _numbers(f"{path}.values", value["values"]),
-                   name=path)
+    bp, values = _numbers(f"{path}.breakpoints", value["breakpoints"]), _numbers(f"{path}.values", value["values"])
+    second = [key for key in ("breakpoints_2", "breakpoints_2_deg") if key in value]
+    if not second:
+        return Table1D(bp, values, name=path)
+    if len(second) == 2:
+        raise deck_error(f"{path}.breakpoints_2_deg", "give breakpoints_2 or breakpoints_2_deg, not both")
+    bp2 = _numbers(f"{path}.{second[0]}", value[second[0]])
+    check_increasing(f"{path}.{second[0]}", bp2)
+    return Table2D(bp, np.deg2rad(bp2) if second[0].endswith(ANGLE_SUFFIX) else bp2, values, name=path)
 
 
 def _check_plain_fields(spec, names):
@@ -205,26 +221,41 @@ def _default(f):
     return f.default if f.default is not dataclasses.MISSING else f.default_factory()
 
 
+def _table_kinds(f):
+    """The table classes a model field takes (its annotation: a table class, or a union such as
+    ``Table1D | Table2D``); empty for a field that is not a table."""
+    kinds = typing.get_args(f.type) if isinstance(f.type, UnionType) else (f.type,)
+    return tuple(k for k in kinds if isinstance(k, type) and issubclass(k, AbstractTable))
+
+
 def _is_table_field(f):
-    return isinstance(f.type, type) and issubclass(f.type, Table1D)
+    return bool(_table_kinds(f))
 
 
 def _convert(path, cls, name, value, tables, degrees=False):
-    """Deck value -> model field value: a table field takes a table name or an inline table; any other field a
-    number or array of numbers (of the default's shape and integer kind, where the field has a default),
-    converted from degrees with ``degrees``."""
+    """Deck value -> model field value: a table field takes a table name or an inline table, of a kind it takes
+    (a 2-D table only where the field takes a :class:`Table2D`); any other field a number or array of numbers (of
+    the default's shape and integer kind, where the field has a default), converted from degrees with
+    ``degrees``."""
     f = _fields(cls)[name]
-    if _is_table_field(f):
-        if isinstance(value, Table1D):
-            return value
+    kinds = _table_kinds(f)
+    if kinds:
         if isinstance(value, str):
             if value not in tables:
                 raise deck_error(path, f"no table {value!r} in [tables] (tables: {sorted(tables)}; so tables.{value} "
                                  f"is not defined){did_you_mean(value, tables)}")
-            return tables[value]
-        if isinstance(value, dict) and not degrees:
-            return _table1d(path, value)
-        raise deck_error(path, f"expected a table name or {{breakpoints = [...], values = [...]}}, got {value!r}")
+            table, where = tables[value], f" (tables.{value})"
+        elif isinstance(value, AbstractTable):
+            table, where = value, ""
+        elif isinstance(value, dict) and not degrees:
+            table, where = _table(path, value), ""
+        else:
+            raise deck_error(path, f"expected a table name or {{breakpoints = [...], values = [...]}}, got {value!r}")
+        if not isinstance(table, kinds):
+            raise deck_error(path, f"expected a 1-D table {{breakpoints = [...], values = [...]}} "
+                             f"({cls.__name__}.{name} is tabulated against one variable), got a 2-D table{where}, "
+                             "with breakpoints_2")
+        return table
     arr = _numbers(path, value)
     if degrees:
         arr = np.deg2rad(arr)
@@ -392,10 +423,11 @@ def _event_sequence(events):
 
 
 def _shared_tables(spec):
-    """``[tables.NAME]`` -> :class:`Table1D` (checked: monotonic breakpoints, matching lengths)."""
+    """``[tables.NAME]`` -> :class:`Table1D` or :class:`Table2D` (checked: monotonic breakpoints, matching
+    shapes; whether the fields that use it take its kind: :func:`_convert`)."""
     if not isinstance(spec.tables, dict):
         raise deck_error("tables", f"expected a table of [tables.NAME] entries, got {spec.tables!r}")
-    return {tname: _table1d(f"tables.{tname}", t) for tname, t in spec.tables.items()}
+    return {tname: _table(f"tables.{tname}", t) for tname, t in spec.tables.items()}
 
 
 @dataclasses.dataclass
@@ -492,12 +524,22 @@ def _data_region(events, sel: _Selection):
 
 
 def _table_names_of(first, tree):
-    """``tree`` with each table (:class:`Table1D`) named as in ``first``: a table's name is static structure (for
-    its error messages), so a table parameter that a later event sets from another named table (``x_cp =
-    "x_cp_core"`` after ``"x_cp_launch"``) would otherwise stack as a different pytree."""
-    is_table = lambda x: isinstance(x, Table1D)  # noqa: E731
-    return jax.tree.map(lambda a, b: jax.tree.unflatten(jax.tree.structure(a), jax.tree.leaves(b)) if is_table(a) else b,
-                        first, tree, is_leaf=is_table)
+    """``tree`` with each table (:class:`Table1D`, :class:`Table2D`) named as in ``first``: a table's name is
+    static structure (for its error messages), so a table parameter that a later event sets from another named
+    table (``x_cp = "x_cp_core"`` after ``"x_cp_launch"``) would otherwise stack as a different pytree. A table
+    that changes kind (1-D to 2-D) between events cannot stack: refused, naming the slot and field."""
+    is_table = lambda x: isinstance(x, AbstractTable)  # noqa: E731
+
+    def renamed(key, a, b):
+        if not is_table(a):
+            return b
+        if type(a) is not type(b):
+            raise InputError(f"{jax.tree_util.keystr(key)[1:]}: a table that events set must keep its kind at every "
+                             f"event (the events' values are stacked): a {type(a).__name__} at the first event, "
+                             f"a {type(b).__name__} at a later one")
+        return jax.tree.unflatten(jax.tree.structure(a), jax.tree.leaves(b))
+
+    return jax.tree_util.tree_map_with_path(renamed, first, tree, is_leaf=is_table)
 
 
 def _candidate_after_event(sel: _Selection, k, slot, name, running, captured_running, instances):

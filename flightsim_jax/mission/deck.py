@@ -8,7 +8,9 @@ Layout (every key is checked; an unknown key is an error naming its path)::
                      euler_deg, body_rates_deg_s, body_rates_relative_to, t0
     [solver]         solver, rtol, atol, max_steps, t_max, min_altitude, fixed_step
     [output]         dt, quantities
-    [tables.NAME]    breakpoints, values            (referenced by name from model parameters)
+    [tables.NAME]    breakpoints, values            (referenced by name from model parameters); a 2-D table
+                     (launch_vehicle's cn_alpha, x_cp: against Mach and α_t) adds breakpoints_2 [rad] or
+                     breakpoints_2_deg, with values of one row per breakpoint
     [[events]]       name, class, description, jettison, delta_mass, delta_v, delta_v_frame
       [[events.criteria]]        quantity, target, direction, scale, since
       [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees); a sampled-data

@@ -10,10 +10,11 @@ for ``*_deg`` keys):
 * ``"value"``: ``v = x`` (e.g. a :class:`Choice` among alternative values).
 
 An array-valued input gets independent draws per element, or one draw for all elements with ``shared = True``
-(e.g. a drag-coefficient table scaled as a whole). :class:`GaussMarkovProfile` perturbs a table's values with
-an exponentially correlated (first-order Gauss-Markov) random profile over its breakpoints, e.g. a density factor
-over altitude: ``cov(x_i, x_j) = sigma^2 exp(-|h_i - h_j| / L)`` (Justus & Leslie, NASA/TM-2008-215224, the
-correlated-perturbation model of Earth-GRAM).
+(e.g. a drag-coefficient table scaled as a whole; a 2-D table's values, ``(n1, n2)``, likewise).
+:class:`GaussMarkovProfile` perturbs a 1-D table's values with an exponentially correlated (first-order
+Gauss-Markov) random profile over its breakpoints, e.g. a density factor over altitude:
+``cov(x_i, x_j) = sigma^2 exp(-|h_i - h_j| / L)`` (Justus & Leslie, NASA/TM-2008-215224, the correlated-perturbation
+model of Earth-GRAM).
 
 Sampling (:func:`draw`): sample ``i`` of a study with root ``seed`` draws from ``fold_in(PRNGKey(seed), i)``, and
 each dispersion from ``fold_in(that, h)`` with ``h`` a stable hash (SHA-256) of its path(s) — not its position in
@@ -406,6 +407,20 @@ class DispersionSet(eqx.Module):
         return cols
 
 
+def _check_profile_path(spec, where, path):
+    """A :class:`GaussMarkovProfile` runs over the breakpoints of a 1-D shared table: ``path`` must be
+    ``tables.NAME.values`` of a table without ``breakpoints_2`` (checked before any path is resolved)."""
+    parts = path.split(".")
+    if len(parts) != 3 or parts[0] != "tables" or parts[2] != "values" or parts[1] not in spec.tables:
+        raise deck_error(where, f"a gauss_markov profile disperses a table's values (tables.NAME.values), got {path!r}")
+    table = spec.tables[parts[1]]
+    second = [k for k in ("breakpoints_2", "breakpoints_2_deg") if isinstance(table, dict) and k in table]
+    if second:
+        raise deck_error(where, f"a gauss_markov profile runs over one table variable; {path} belongs to a 2-D "
+                         f"table (tables.{parts[1]}.{second[0]} is given): disperse it elementwise (normal, "
+                         "uniform, ...) or as a whole (shared = true)")
+
+
 def prepare(spec, dispersions=None, program=None) -> DispersionSet:
     """Bind ``dispersions`` (default: the deck's ``spec.dispersions``) to ``spec``: resolve every path (the resolver
     refuses unknown, static or integer fields, naming the path), check shapes, compute sampling factors. All before
@@ -421,6 +436,9 @@ def prepare(spec, dispersions=None, program=None) -> DispersionSet:
             seen[p] = i
         slices.append((len(paths), len(paths) + len(d.paths)))
         paths += d.paths
+    for i, d in enumerate(dispersions):
+        if isinstance(d, GaussMarkovProfile):
+            _check_profile_path(spec, f"dispersions[{i}].path", d.path)
     try:
         resolution = resolve(spec, paths, program)
     except InputError as e:
@@ -437,13 +455,10 @@ def prepare(spec, dispersions=None, program=None) -> DispersionSet:
                                  f"{list(d.paths)}), got {len(d.sigmas)}")
             extra.append(d.factor())
         elif isinstance(d, GaussMarkovProfile):
-            parts = d.path.split(".")
-            if len(parts) != 3 or parts[0] != "tables" or parts[2] != "values" or parts[1] not in spec.tables:
-                raise deck_error(f"dispersions[{i}].path", f"a gauss_markov profile disperses a table's values "
-                                 f"(tables.NAME.values), got {d.path!r}")
             if nominal[a].ndim != 1:
-                raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table")
-            extra.append(d.factor(deck_value(spec, f"tables.{parts[1]}.breakpoints")))
+                raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table of one value "
+                                 f"per breakpoint; {d.path} has shape {nominal[a].shape}")
+            extra.append(d.factor(deck_value(spec, f"tables.{d.path.split('.')[1]}.breakpoints")))
         else:
             extra.append(np.zeros(0))
     for i, d in enumerate(dispersions):

@@ -4,6 +4,7 @@ A study (Monte Carlo, targeting, sensitivities) varies inputs named as in the de
 
     initial.latitude_deg             initial.velocity_ned[0]
     tables.cd_launch.values          tables.cd_launch.values[3]
+    tables.cn_alpha.breakpoints_2_deg    (a 2-D table: values (n1, n2), values[i] row-major)
     events.E4.propulsion.thrust_vac  events[3].propulsion.thrust_vac
     events.E6.guidance.pitch_deg     events.E1.mass.dry_masses[2]
     events.E7.criteria[0].target     events.E5.delta_v[0]   events.E5.delta_mass
@@ -102,9 +103,7 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
         (name, _), (field, idx) = segs[1], segs[2]
         if name not in spec.tables:
             raise deck_error(path, f"no table {name!r} (tables: {sorted(spec.tables)}){did_you_mean(name, spec.tables)}")
-        if field not in ("values", "breakpoints"):
-            raise deck_error(path, f"a table has values and breakpoints, not {field!r}"
-                             f"{did_you_mean(field, ('values', 'breakpoints'))}")
+        _table_field(path, spec.tables[name], field)
         return _Where("table", (name, field), _one_index(path, idx))
     if root == "tracking":
         return _locate_station(spec, path, segs, root_idx)
@@ -165,12 +164,22 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
         advice = (f"vary tables.{value}.values (or .breakpoints)" if value in spec.tables else "it is a name, not a number")
         raise deck_error(path, f"is {value!r}: {advice}")
     if isinstance(value, dict):
-        if len(rest) != 3 or idx or rest[2][0] not in ("values", "breakpoints"):
+        if len(rest) != 3 or idx:
             raise deck_error(path, f"is an inline table: expected {where}.{head}.{key}.values (or .breakpoints)")
+        _table_field(path, value, rest[2][0])
         return _Where("param", (k, head, key, rest[2][0]), _one_index(path, rest[2][1]))
     if len(rest) != 2:
         raise deck_error(path, f"{key} is a plain value; nothing below it")
     return _Where("param", (k, head, key), _one_index(path, idx))
+
+
+def _table_field(path, table, field):
+    """Refuse ``field`` unless it is one of the table's arrays the deck gives: ``values``, ``breakpoints``, and for a
+    2-D table ``breakpoints_2`` or ``breakpoints_2_deg`` (``values`` then of shape ``(n1, n2)``, indexed row-major)."""
+    fields = ("values", "breakpoints") + tuple(k for k in ("breakpoints_2", "breakpoints_2_deg")
+                                               if isinstance(table, dict) and k in table)
+    if field not in fields:
+        raise deck_error(path, f"the table has {', '.join(fields)}, not {field!r}{did_you_mean(field, fields)}")
 
 
 def _locate_station(spec: MissionSpec, path: str, segs, root_idx) -> _Where:
