@@ -322,6 +322,10 @@ def test_deck_2d_table_refusals(spec6, spec2d, nothing_compiles):
     _refusal(_with_table(spec6, "x_cp_core", {"breakpoints": MACH_DECK, "breakpoints_2_deg": ALPHA_DEG,
                                               "values": (-np.asarray(CN_DECK) * 4).tolist()}),
              "aerodynamics.x_cp: a table that events set must keep its kind at every event")
+    # ... and its number of breakpoints (E3 sets x_cp from a 3-point table where the launch table had 9)
+    _refusal(_with_table(spec6, "x_cp_core", {"breakpoints": [0.0, 1.0, 10.0], "values": [-9.0, -7.5, -10.0]}),
+             "events[2] (E3).aerodynamics.x_cp.breakpoints: shape (3,) here, (9,) at events[1] (E2): a parameter "
+             "keeps its shape from event to event")
 
 
 def test_deck_paths_of_a_2d_table(spec2d, program2d, nothing_compiles):

@@ -518,9 +518,26 @@ def _data_region(events, sel: _Selection):
     def stack(trees):  # stacked in NumPy, moved to the device in one call (eager jnp.stack per leaf costs ~0.2 s)
         first = jax.tree.structure(trees[0])
         trees = [t if jax.tree.structure(t) == first else _table_names_of(trees[0], t) for t in trees]
+        _check_shapes_kept(events, trees)
         return jax.device_put(jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees))
 
     return stack(per_event_models), stack(per_event_mask), stack(per_event_code), per_event_models[0]
+
+
+def _check_shapes_kept(events, per_event):
+    """Every parameter keeps its shape from event to event (a table its number of breakpoints): the data region
+    stacks each one over the events. Refused at the first event that changes one, with the deck field named."""
+    flat = [jax.tree_util.tree_flatten_with_path(t)[0] for t in per_event]
+    for k in range(1, len(flat)):
+        for (path, value), (_, before) in zip(flat[k], flat[k - 1]):
+            if np.shape(value) != np.shape(before):
+                keys = [str(getattr(p, "name", getattr(p, "idx", p))) for p in path]
+                if keys[1:2] == ["candidates"]:  # a switched slot: the parameter of its candidate model
+                    keys = keys[:1] + keys[3:]
+                raise deck_error(f"events[{k}] ({events[k].name}).{'.'.join(keys)}",
+                                 f"shape {np.shape(value)} here, {np.shape(before)} at events[{k - 1}] "
+                                 f"({events[k - 1].name}): a parameter keeps its shape from event to event (a table "
+                                 "its number of breakpoints)")
 
 
 def _table_names_of(first, tree):
