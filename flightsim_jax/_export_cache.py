@@ -130,8 +130,10 @@ def traced_once(name: str, fn):
 
     @functools.wraps(fn)
     def call(*args):
-        # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported
-        directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" else None
+        # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported; and
+        # an exported program is not transformed further (under vmap, say): it is traced into the enclosing one
+        traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
+        directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" and not traced else None
         key = None if directory is None else program_key(name, args)
         if key is None:
             return fn(*args)

@@ -4,7 +4,8 @@ recorded flight (:func:`~flightsim_jax.executive.trajectory.record_steps`, one o
 - a new process flies it from the exported program without tracing the executive (which is made to refuse), and gets
   the in-process results bit for bit; those equal the program traced and compiled as usual (no export);
 - a structural change (a static solver setting) is a new key: that process traces, it does not reuse the entry;
-- arguments known only by an object's address have no key; without a cache directory nothing is written.
+- arguments known only by an object's address have no key; without a cache directory, or under ``vmap``, nothing is
+  written.
 """
 
 import dataclasses
@@ -97,7 +98,7 @@ def test_a_new_process_reuses_it_without_tracing(exported, tmp_path):
     assert "cannot be exported" in run.stderr  # the refusal surfaced as the export's warning, then as the error
 
 
-def test_no_key_for_an_address_and_nothing_written_without_a_directory(tmp_path, monkeypatch):
+def test_no_key_for_an_address_nothing_written_without_a_directory_or_under_vmap(tmp_path, monkeypatch):
     def closure(x):
         return x
 
@@ -110,3 +111,8 @@ def test_no_key_for_an_address_and_nothing_written_without_a_directory(tmp_path,
     with cacheable():
         assert float(wrapped(np.float64(1.0))) == 2.0
     assert calls == [1]
+    # under a transformation (batched targeting vmaps the recorded flight) it is traced into the enclosing program
+    monkeypatch.setattr(_export_cache, "_directory", lambda: tmp_path)
+    with cacheable():
+        np.testing.assert_array_equal(jax.vmap(wrapped)(np.arange(3.0)), np.arange(3.0) + 1)
+    assert calls == [1, 1] and not list(tmp_path.iterdir())
