@@ -11,10 +11,12 @@ Active while a persistent compilation cache directory is configured (``jax_compi
 the study commands set it, :func:`~flightsim_jax.studies.compilation_cache.enable_compilation_cache`) and equinox's
 runtime checks return NaN instead of calling back to the host (``EQX_ON_ERROR=nan``, as study programs are traced:
 :func:`~flightsim_jax.studies.compilation_cache.cacheable`); otherwise the wrapped function is called as it is.
-Serialisation needs the ``flatbuffers`` package (a dependency). An entry's key is a SHA-256 of everything the traced program depends on: the
-program's name, the package's source files, the versions of JAX, jaxlib, diffrax, equinox and optimistix, the
-backend and its device count, float64, equinox's runtime-error mode, and the arguments' structure with every array's
-shape and dtype and every other leaf's value. Arguments whose structure names an object only by its address
+Serialisation needs the ``flatbuffers`` package (a dependency).
+
+An entry's key is a SHA-256 of everything the traced program depends on: the program's name, the package's source
+files, the versions of JAX, jaxlib, diffrax, equinox and optimistix, the backend and its device count, float64,
+equinox's runtime-error mode, and the arguments' structure with every array's shape and dtype and every other leaf's
+value. Arguments whose structure names an object only by its address
 (``<function f at 0x...>``: a closure, a ``Partial`` of a function) have no stable key and are traced as usual, as is
 a program that cannot be exported (with a warning naming it).
 """
@@ -30,6 +32,7 @@ from importlib import metadata
 from pathlib import Path
 
 import equinox as eqx
+import equinox._errors as eqx_errors  # the runtime-error mode error_if reads when it is traced
 import jax
 
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
@@ -57,8 +60,6 @@ def _directory():
 def program_key(name: str, args) -> str | None:
     """The cache key of program ``name`` called with ``args`` (see the module docstring), or None when some part of
     the arguments has no stable description."""
-    import equinox._errors as eqx_errors
-
     leaves, treedef = jax.tree.flatten(args)
     described = [f"{a.dtype}{a.shape}{getattr(a, 'weak_type', False)}" if eqx.is_array(a) else f"={a!r}"
                  for a in leaves]
@@ -125,8 +126,6 @@ def traced_once(name: str, fn):
     """``fn`` (a pure function of pytrees: its array leaves are the inputs, every other leaf is static), traced at most
     once per argument structure across processes while a compilation cache directory is configured (module
     docstring); ``name`` identifies the program in the key."""
-
-    import equinox._errors as eqx_errors  # the runtime-error mode error_if reads when it is traced
 
     @functools.wraps(fn)
     def call(*args):

@@ -75,7 +75,8 @@ def exported(tmp_path_factory):
         mp.setattr(_export_cache, "_directory", lambda: directory)
         mp.setattr(_export_cache, "_loaded", {})  # entries another test of this process loaded
         via_export = _flat(*trajectory.record_steps(program))
-    result, sizes = trajectory._run(jax.lax.stop_gradient(program), None, diffrax.RecursiveCheckpointAdjoint(), "record")
+    result, sizes = trajectory._run(jax.lax.stop_gradient(program), None, diffrax.RecursiveCheckpointAdjoint(),
+                                    "record")
     plain = _flat(result, trajectory.StepRecord(sizes))
     return cache, directory, via_export, plain
 

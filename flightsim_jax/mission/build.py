@@ -101,10 +101,12 @@ def _numbers(path, value, shape=None):
     return arr
 
 
-TABLE_KEYS = ("breakpoints", "breakpoints_2", "breakpoints_2_deg", "values")
-"""The keys of a deck table: ``breakpoints`` and ``values`` (a :class:`Table1D`), and ``breakpoints_2`` (or
-``breakpoints_2_deg``, in degrees) for a :class:`Table2D` with ``values`` of one row per breakpoint and one column
-per ``breakpoints_2`` element."""
+SECOND_BREAKPOINTS = ("breakpoints_2", "breakpoints_2_deg")
+"""The deck keys of a :class:`Table2D`'s second variable (``_deg``: in degrees); a deck table gives at most one."""
+TABLE_KEYS = ("breakpoints", *SECOND_BREAKPOINTS, "values")
+"""The keys of a deck table: ``breakpoints`` and ``values`` (a :class:`Table1D`), and one of
+:data:`SECOND_BREAKPOINTS` for a :class:`Table2D` with ``values`` of one row per breakpoint and one column per
+``breakpoints_2`` element."""
 
 
 def _table(path, value):
@@ -121,7 +123,7 @@ def _table(path, value):
         if key not in value:
             raise deck_error(f"{path}.{key}", "missing")
     bp, values = _numbers(f"{path}.breakpoints", value["breakpoints"]), _numbers(f"{path}.values", value["values"])
-    second = [key for key in ("breakpoints_2", "breakpoints_2_deg") if key in value]
+    second = [key for key in SECOND_BREAKPOINTS if key in value]
     if not second:
         return Table1D(bp, values, name=path)
     if len(second) == 2:
@@ -517,7 +519,8 @@ def _data_region(events, sel: _Selection):
 
     def stack(trees):  # stacked in NumPy, moved to the device in one call (eager jnp.stack per leaf costs ~0.2 s)
         first = jax.tree.structure(trees[0])
-        trees = [t if jax.tree.structure(t) == first else _table_names_of(trees[0], t) for t in trees]
+        trees = [t if jax.tree.structure(t) == first else _table_names_of(trees[0], t, f"events[{k}] ({e.name})")
+                 for k, (t, e) in enumerate(zip(trees, events))]
         _check_shapes_kept(events, trees)
         return jax.device_put(jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees))
 
@@ -531,29 +534,36 @@ def _check_shapes_kept(events, per_event):
     for k in range(1, len(flat)):
         for (path, value), (_, before) in zip(flat[k], flat[k - 1]):
             if np.shape(value) != np.shape(before):
-                keys = [str(getattr(p, "name", getattr(p, "idx", p))) for p in path]
-                if keys[1:2] == ["candidates"]:  # a switched slot: the parameter of its candidate model
-                    keys = keys[:1] + keys[3:]
-                raise deck_error(f"events[{k}] ({events[k].name}).{'.'.join(keys)}",
+                raise deck_error(f"events[{k}] ({events[k].name}).{_parameter_path(path)}",
                                  f"shape {np.shape(value)} here, {np.shape(before)} at events[{k - 1}] "
                                  f"({events[k - 1].name}): a parameter keeps its shape from event to event (a table "
                                  "its number of breakpoints)")
 
 
-def _table_names_of(first, tree):
+def _parameter_path(key_path):
+    """``slot.field[.part]`` of a leaf of Models from its pytree key path (a switched slot's candidate left out: the
+    deck names the parameter, not the candidate)."""
+    keys = [str(getattr(p, "name", getattr(p, "idx", p))) for p in key_path]
+    if keys[1:2] == ["candidates"]:
+        keys = keys[:1] + keys[3:]
+    return ".".join(keys)
+
+
+def _table_names_of(first, tree, where):
     """``tree`` with each table (:class:`Table1D`, :class:`Table2D`) named as in ``first``: a table's name is
     static structure (for its error messages), so a table parameter that a later event sets from another named
     table (``x_cp = "x_cp_core"`` after ``"x_cp_launch"``) would otherwise stack as a different pytree. A table
-    that changes kind (1-D to 2-D) between events cannot stack: refused, naming the slot and field."""
+    that changes kind (1-D to 2-D) between events cannot stack: refused, naming the event (``where``), slot and
+    field."""
     is_table = lambda x: isinstance(x, AbstractTable)  # noqa: E731
 
     def renamed(key, a, b):
         if not is_table(a):
             return b
         if type(a) is not type(b):
-            raise InputError(f"{jax.tree_util.keystr(key)[1:]}: a table that events set must keep its kind at every "
+            raise deck_error(f"{where}.{_parameter_path(key)}", "a table that events set must keep its kind at every "
                              f"event (the events' values are stacked): a {type(a).__name__} at the first event, "
-                             f"a {type(b).__name__} at a later one")
+                             f"a {type(b).__name__} here")
         return jax.tree.unflatten(jax.tree.structure(a), jax.tree.leaves(b))
 
     return jax.tree_util.tree_map_with_path(renamed, first, tree, is_leaf=is_table)

@@ -3,8 +3,8 @@
 A study's programs (a Monte Carlo chunk, a targeting or optimisation Jacobian, a sensitivity or LinCov pass) take
 from seconds to minutes to compile; with the persistent cache a second run of the same deck in a new process skips
 XLA's part of that, and for the derivative programs the tracing too (they are kept exported in ``exported/`` of the
-same directory: :mod:`flightsim_jax._export_cache`). JAX writes no cache entry for a program that holds a host callback, and
-equinox's runtime checks inside diffrax are host callbacks on CPU unless ``EQX_ON_ERROR=nan``: study programs are
+same directory: :mod:`flightsim_jax._export_cache`). JAX writes no cache entry for a program that holds a host
+callback, and equinox's runtime checks inside diffrax are host callbacks on CPU unless ``EQX_ON_ERROR=nan``: study programs are
 traced under :func:`cacheable`, where a failed check returns NaN (the executive reports a status; nothing raises
 from inside a compiled flight).
 """

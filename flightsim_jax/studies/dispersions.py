@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
-
+from ..mission.build import SECOND_BREAKPOINTS
 from .paths import Resolution, deck_value, resolve
 
 MODES = ("offset", "scale", "value")
@@ -414,7 +414,7 @@ def _check_profile_path(spec, where, path):
     if len(parts) != 3 or parts[0] != "tables" or parts[2] != "values" or parts[1] not in spec.tables:
         raise deck_error(where, f"a gauss_markov profile disperses a table's values (tables.NAME.values), got {path!r}")
     table = spec.tables[parts[1]]
-    second = [k for k in ("breakpoints_2", "breakpoints_2_deg") if isinstance(table, dict) and k in table]
+    second = [k for k in SECOND_BREAKPOINTS if isinstance(table, dict) and k in table]
     if second:
         raise deck_error(where, f"a gauss_markov profile runs over one table variable; {path} belongs to a 2-D "
                          f"table (tables.{parts[1]}.{second[0]} is given): disperse it elementwise (normal, "

@@ -36,7 +36,7 @@ import numpy as np
 from .._checks import InputError, deck_error, did_you_mean
 from ..dynamics.vector_field import SLOTS
 from ..executive.program import Program
-from ..mission.build import build_mission, initial_state_of, launch_frame_of
+from ..mission.build import SECOND_BREAKPOINTS, build_mission, initial_state_of, launch_frame_of
 from ..mission.spec import MissionSpec
 from ..tracking.deck import STATION_KEYS
 
@@ -176,8 +176,7 @@ def _locate(spec: MissionSpec, path: str) -> _Where:
 def _table_field(path, table, field):
     """Refuse ``field`` unless it is one of the table's arrays the deck gives: ``values``, ``breakpoints``, and for a
     2-D table ``breakpoints_2`` or ``breakpoints_2_deg`` (``values`` then of shape ``(n1, n2)``, indexed row-major)."""
-    fields = ("values", "breakpoints") + tuple(k for k in ("breakpoints_2", "breakpoints_2_deg")
-                                               if isinstance(table, dict) and k in table)
+    fields = ("values", "breakpoints") + tuple(k for k in SECOND_BREAKPOINTS if isinstance(table, dict) and k in table)
     if field not in fields:
         raise deck_error(path, f"the table has {', '.join(fields)}, not {field!r}{did_you_mean(field, fields)}")
 
