@@ -180,8 +180,8 @@ def sampled_phase_solve(program: Program, adjoint, t, y, models, monitored, ref_
                 stop)
 
     states0 = jax.tree.map(lambda a: jnp.zeros(grid.shape + a.shape, a.dtype), y) if saves else None
-    init = (t, y, diffrax.RESULTS.successful, jnp.asarray(0), jnp.asarray(0), states0, jnp.asarray(tr.INITIAL_STEP / 2),
-            t >= t_end)
+    t, states0, dt_hint0 = tr.perturbed_together((t, states0, jnp.asarray(tr.INITIAL_STEP / 2)), y, models)
+    init = (t, y, diffrax.RESULTS.successful, jnp.asarray(0), jnp.asarray(0), states0, dt_hint0, t >= t_end)
     kind = "lax" if isinstance(adjoint, diffrax.ForwardMode) else "checkpointed"
     t_f, y_f, result, steps, n, states, _, stopped = eqxi.while_loop(
         lambda c: ~c[-1], body, init, max_steps=lay.max_intervals, kind=kind)

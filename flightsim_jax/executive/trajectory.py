@@ -405,6 +405,23 @@ def _event_instants(program: Program, first, t_e, y_minus, models, sol, monitore
             pick(values, 1), pick(summary, 0), pick(summary, 1))
 
 
+def perturbed_together(carry, *sources):
+    """``carry`` (part of a loop's initial value) unchanged in value and derivative, with every float leaf made to
+    depend on every float leaf of ``carry`` and ``sources`` (through ``where(False, sum, 0)``: exactly zero, with a
+    zero derivative). Differentiating a loop, JAX (``scan``) and equinox (its checkpointed ``while_loop``s,
+    ``_resolve_perturb_val``) find which carry leaves have a non-zero tangent by a fixpoint that re-traces or
+    re-transforms the loop body once more for every round in which that set grows, and every round traces the nested
+    solves inside again. Leaves that start at a constant (a zero time history, a step-size hint) and take a
+    perturbed value in the first iteration cost a round each; starting them perturbed makes the first round the last.
+    Only leaves that any differentiated flight perturbs by its end belong here: a leaf perturbed needlessly costs
+    derivative work at run time. XLA folds the zero term away."""
+    floats = [a for a in jax.tree.leaves((carry, sources)) if eqx.is_inexact_array(a)]
+    if not floats:
+        return carry
+    zero = jnp.where(False, sum(jnp.sum(a) for a in floats), 0.0)
+    return jax.tree.map(lambda a: a + zero.astype(a.dtype) if eqx.is_inexact_array(a) else a, carry)
+
+
 @eqx.filter_jit
 def _run(program: Program, progress, adjoint, steps=None, log_models=False):
     """The executive: ``(MissionResult, recorded step sizes or None)``; ``steps`` as for :func:`_phase_solve`
@@ -458,8 +475,9 @@ def _run(program: Program, progress, adjoint, steps=None, log_models=False):
     # the time history: states on the grid, and the slot whose models were in force there
     history = (jax.tree.map(lambda a: jnp.zeros(program.grid.shape + a.shape, a.dtype), y),
                jnp.full(program.grid.shape, -1, jnp.int32))
-    carry = (t, y, models, values0, fired, last_primary, done, jnp.zeros(n_criteria), ref_set, history,
-             jnp.asarray(0))
+    # the models are left as they are: a leaf the flight's inputs do not move stays without a tangent
+    t, y, values0, ref_values0, history = perturbed_together((t, y, values0, jnp.zeros(n_criteria), history), models)
+    carry = (t, y, models, values0, fired, last_primary, done, ref_values0, ref_set, history, jnp.asarray(0))
     carry, rows = jax.lax.scan(slot, carry, (jnp.arange(n, dtype=jnp.int32), steps.sizes if replay else None))
     t_f, y_f, _, _, fired, _, done, _, _, (states, owner), status = carry
     index, time, minus, plus, sm, sp, phase_models, plus_models, num_steps, result_codes, recorded = rows
