@@ -132,3 +132,41 @@ def test_registry_models_are_final(slot):
     """STYLE: every concrete model is final (``typing.final``); extend by wrapping, not subclassing."""
     for name, cls in MODELS[slot].items():
         assert getattr(cls, "__final__", False), f"{slot}.{name}: {cls.__name__} is not marked @final"
+
+
+def test_perturbed_together_gives_every_leaf_a_tangent_and_changes_nothing():
+    """:func:`~flightsim_jax.executive.trajectory.perturbed_together` exists so that a loop's derivative fixpoint
+    sees every carry leaf perturbed from the first round: a constant leaf (a zero history) gets a real tangent, not
+    a symbolic zero, while its value and its derivative stay exactly zero, even when a source is infinite (a
+    ``0 * source`` term would be NaN there)."""
+    from jax.custom_derivatives import SymbolicZero
+
+    from flightsim_jax.executive.trajectory import perturbed_together
+
+    symbolic = []  # per differentiated call of `record`: was its tangent a symbolic zero?
+
+    @jax.custom_jvp
+    def record(history):
+        return history
+
+    def record_jvp(primals, tangents):
+        symbolic.append(isinstance(tangents[0], SymbolicZero))
+        return primals[0], jnp.zeros_like(primals[0]) if symbolic[-1] else tangents[0]
+
+    record.defjvp(record_jvp, symbolic_zeros=True)
+
+    def flight(t, together):
+        carry = (t, jnp.zeros(3))
+        t, history = perturbed_together(carry, jnp.asarray(jnp.inf)) if together else carry
+        return t, record(history)
+
+    reached = {}
+    for together in (False, True):
+        symbolic.clear()
+        (t, history), (dt, dhistory) = jax.jvp(lambda t: flight(t, together), (2.0,), (1.0,))
+        reached[together] = list(symbolic)
+        assert float(t) == 2.0 and float(dt) == 1.0
+        np.testing.assert_array_equal(history, np.zeros(3))
+        np.testing.assert_array_equal(dhistory, np.zeros(3))
+    # unperturbed, the history is a constant (JAX does not differentiate `record` at all); perturbed, it has a tangent
+    assert reached == {False: [], True: [False]}
