@@ -19,13 +19,18 @@ both solvers.
 Converged: every achieve within its tolerance. Reported for both: success rate, iterations and mission
 evaluations (median, max), wall time. ``--costs`` adds the cost of one Jacobian against one forward run
 (``jacfwd``: n tangents, target <= n + 1 forward runs; ``jacrev``: one reverse pass per achieve) and their
-compile times. The load average is printed with every timing: the machine is shared. Last line:
-``BENCH_SUMMARY {...}`` (JSON).
+compile times. ``--new-process`` also times the first ``value_and_jacobian`` in two new processes one after the other,
+with a persistent compilation cache (as ``flightsim target`` has) that is empty for the first and filled by it for the
+second: XLA's part and the exported traced programs (:mod:`flightsim_jax._export_cache`). The load average is printed with every
+timing: the machine is shared. Last line: ``BENCH_SUMMARY {...}`` (JSON).
 """
 
 import argparse
+import contextlib
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from importlib import resources
 from pathlib import Path
@@ -46,6 +51,22 @@ from _common import finish, load, report_environment, row  # noqa: E402
 
 FD_PERTURBATION = 1e-4  # [deck units of each vary], GMAT's default
 FD_MAX_ITERATIONS = 25
+NEW_PROCESS = """
+import sys, time
+sys.path.insert(0, {root!r})
+import flightsim_jax
+from flightsim_jax.mission.deck import load_deck
+from flightsim_jax.studies import targeting as tg
+from flightsim_jax.studies.compilation_cache import cacheable, enable_compilation_cache
+import numpy as np
+enable_compilation_cache({cache!r})
+t = time.perf_counter()
+with cacheable():
+    spec = load_deck({deck!r})
+    prep = tg.prepare(spec, tg.problem_from_deck(spec.targeting))
+    tg.value_and_jacobian(prep, np.zeros(len(prep.paths)))
+print(time.perf_counter() - t)
+"""
 
 
 @eqx.filter_jit
@@ -88,6 +109,14 @@ def fd_corrector(prep, x0):
     return False, FD_MAX_ITERATIONS, evaluations
 
 
+def new_processes(deck, cache):
+    """Seconds to the first ``value_and_jacobian`` (deck read and input processing included) in a new process with
+    the persistent cache at ``cache``: once with it empty, once more with it filled by the first."""
+    script = NEW_PROCESS.format(root=str(Path(__file__).resolve().parents[1]), cache=cache, deck=deck)
+    return [float(subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                                 check=True).stdout.split()[-1]) for _ in range(2)]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--deck", default=str(resources.files("flightsim_jax").joinpath("missions/four_stage.toml")))
@@ -95,6 +124,9 @@ def main():
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--spread", type=float, default=3.0, help="start spread, in units of each vary's scale")
     ap.add_argument("--costs", action="store_true", help="also time one Jacobian (both modes) vs one forward run")
+    ap.add_argument("--new-process", action="store_true",
+                    help="also: the first Jacobian in a process with an empty cache, then in one that finds it filled")
+    ap.add_argument("--cache", help="with --new-process: this (empty) cache directory instead of a temporary one")
     args = ap.parse_args()
 
     env = report_environment()
@@ -112,6 +144,14 @@ def main():
     t = time.perf_counter()
     residual(prep, np.zeros(n))
     row("FD: compile + first forward run [s]", f"{time.perf_counter() - t:.1f}   (load {load()})")
+    new_process_s = None
+    if args.new_process:  # the processes one after another, as a user runs `flightsim target` twice
+        with contextlib.ExitStack() as stack:
+            cache = args.cache or stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-targeting-"))
+            new_process_s = new_processes(args.deck, cache)
+        row("AD: the same in a new process, cache empty [s]", f"{new_process_s[0]:.1f}   (load {load()}; deck read and "
+            "input processing included)")
+        row("AD: the same in the next process, cache filled [s]", f"{new_process_s[1]:.1f}   (load {load()})")
 
     results = {}
     for name, run in (("AD", lambda x0: tg.solve(prep, x0=x0)), ("FD", lambda x0: fd_corrector(prep, x0))):
@@ -169,7 +209,7 @@ def main():
               f"{costs['reverse']['run_s'] / fwd:.1f} forward runs, compile {costs['reverse']['compile_s']:.0f} s "
               f"(load {load()})")
     finish("bench_targeting", env, dict(deck=args.deck, starts=args.starts, spread=args.spread, seed=args.seed,
-                                        results=results, costs=costs))
+                                        results=results, costs=costs, new_process_s=new_process_s))
 
 
 if __name__ == "__main__":
