@@ -6,8 +6,6 @@ reverse-mode flight: ~65-95 s of tracing against ~150 s of XLA; its forward-mode
 program wrapped with :func:`traced_once` is traced once per argument structure and exported (``jax.export``: its
 StableHLO, serialised) into ``<cache>/exported/``; a later process with the same structure deserialises it and
 only compiles, which the compilation cache then answers too. The result is the same program, so the same numbers.
-:func:`compiled_once` does the same for a program compiled ahead of time, before it first runs (a Monte Carlo
-study's chunk: :class:`~flightsim_jax.studies.montecarlo.ChunkRunner`).
 
 Active while a persistent compilation cache directory is configured (``jax_compilation_cache_dir``: the studies and
 the study commands set it, :func:`~flightsim_jax.studies.compilation_cache.enable_compilation_cache`) and equinox's
@@ -124,32 +122,6 @@ def _load(directory: Path, key: str):
         return None
 
 
-def _entry(name: str, fn, args):
-    """The exported program of ``fn`` at ``args``' structure (loaded, or traced and written now): ``(jitted call of
-    its array leaves, output skeleton)``; None where the cache does not apply to this call (module docstring)."""
-    # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported; and
-    # an exported program is not transformed further (under vmap, say): it is traced into the enclosing one
-    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
-    directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" and not traced else None
-    key = None if directory is None else program_key(name, args)
-    if key is None:
-        return None
-    entry = _loaded.get(key)
-    if entry is None:
-        entry = _load(directory, key) or _export(fn, args, directory, key)
-        _loaded[key] = entry
-    return None if entry is _UNEXPORTABLE else entry
-
-
-def _arrays(args) -> list:
-    return jax.tree.leaves(eqx.filter(args, eqx.is_array))
-
-
-def _rebuild(skeleton, out_leaves):
-    out_tree, out_static = skeleton
-    return eqx.combine(jax.tree.unflatten(jax.tree.structure(out_tree), out_leaves), out_static)
-
-
 def traced_once(name: str, fn):
     """``fn`` (a pure function of pytrees: its array leaves are the inputs, every other leaf is static), traced at most
     once per argument structure across processes while a compilation cache directory is configured (module
@@ -157,23 +129,21 @@ def traced_once(name: str, fn):
 
     @functools.wraps(fn)
     def call(*args):
-        entry = _entry(name, fn, args)
-        if entry is None:
+        # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported; and
+        # an exported program is not transformed further (under vmap, say): it is traced into the enclosing one
+        traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
+        directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" and not traced else None
+        key = None if directory is None else program_key(name, args)
+        if key is None:
             return fn(*args)
-        jitted, skeleton = entry
-        return _rebuild(skeleton, jitted(*_arrays(args)))
+        entry = _loaded.get(key)
+        if entry is None:
+            entry = _load(directory, key) or _export(fn, args, directory, key)
+            _loaded[key] = entry
+        if entry is _UNEXPORTABLE:
+            return fn(*args)
+        compiled, (out_tree, out_static) = entry
+        out_leaves = compiled(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
+        return eqx.combine(jax.tree.unflatten(jax.tree.structure(out_tree), out_leaves), out_static)
 
     return call
-
-
-def compiled_once(name: str, fn, *args):
-    """``fn`` compiled ahead of time for ``args``' structure, as ``eqx.filter_jit(fn).lower(*args).compile()``, with
-    its tracing shared across processes like :func:`traced_once`'s: a callable of arguments of that structure (only
-    their arrays are read; the static leaves are those of ``args``). For a program compiled before it first runs
-    (a Monte Carlo chunk: its compile time is reported apart from its run)."""
-    entry = _entry(name, fn, args)
-    if entry is None:
-        return eqx.filter_jit(fn).lower(*args).compile()
-    jitted, skeleton = entry
-    compiled = jitted.lower(*_arrays(args)).compile()
-    return lambda *a: _rebuild(skeleton, compiled(*_arrays(a)))

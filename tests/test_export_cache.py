@@ -117,30 +117,3 @@ def test_no_key_for_an_address_nothing_written_without_a_directory_or_under_vmap
     with cacheable():
         np.testing.assert_array_equal(jax.vmap(wrapped)(np.arange(3.0)), np.arange(3.0) + 1)
     assert calls == [1, 1] and not list(tmp_path.iterdir())
-
-
-def test_compiled_once_traces_once_across_processes(tmp_path, monkeypatch):
-    """The ahead-of-time variant (a Monte Carlo chunk's program): compiled without running, traced once per argument
-    structure; a process that has not loaded the entry (``_loaded`` emptied) reads it from disk instead of tracing,
-    and a static argument of another value is another program."""
-    traces = []
-
-    def scaled(x, factor):
-        traces.append(factor)
-        return {"y": x * factor, "factor": factor}
-
-    monkeypatch.setattr(_export_cache, "_directory", lambda: tmp_path)
-    monkeypatch.setattr(_export_cache, "_loaded", {})
-    x = np.arange(3.0)
-    with cacheable():
-        first = _export_cache.compiled_once("p", scaled, x, 2.0)
-        assert traces == [2.0] and len(list(tmp_path.glob("*.stablehlo"))) == 1
-        monkeypatch.setattr(_export_cache, "_loaded", {})  # as a new process
-        again = _export_cache.compiled_once("p", scaled, x, 2.0)
-        assert traces == [2.0]
-        out = again(x + 1.0, 2.0)
-        np.testing.assert_array_equal(out["y"], (x + 1.0) * 2.0)
-        assert out["factor"] == 2.0
-        np.testing.assert_array_equal(first(x, 2.0)["y"], x * 2.0)
-        _export_cache.compiled_once("p", scaled, x, 3.0)
-    assert traces == [2.0, 3.0] and len(list(tmp_path.glob("*.stablehlo"))) == 2

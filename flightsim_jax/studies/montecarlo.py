@@ -37,13 +37,11 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError
-from .._export_cache import compiled_once
 from .._math.orbits import orbital_elements
 from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
@@ -119,30 +117,6 @@ def study_spec(spec: MissionSpec) -> MissionSpec:
     return dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
 
 
-def _fly_chunk(program, resolution, devices, lanes, values, keys):
-    """The results of a chunk's samples (``values``: one array per dispersed path, ``keys``: their trajectory keys,
-    leading axis the samples): ``(result, final elements)`` per sample, batch axis sharded over ``devices``, each
-    device flying its samples ``lanes`` at a time (:class:`ChunkRunner`). Everything it flies is in its arguments (no
-    closure), so that its trace is shared across processes (:func:`~flightsim_jax._export_cache.compiled_once`)."""
-    mu = program.models.gravity.mu()
-    arrays, static = eqx.partition(program, eqx.is_array)
-
-    def one(arrays, values, key):  # each sample its own trajectory key (its sensors' noise): dispersions.sample_key
-        result = run_mission(sample_program(resolution, eqx.combine(arrays, static), values, key))
-        end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
-        return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
-
-    def local(arrays, values, keys):  # this device's samples, `lanes` at a time
-        blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // lanes, lanes) + a.shape[1:]), (values, keys))
-        out = jax.lax.map(lambda b: jax.vmap(one, in_axes=(None, 0, 0))(arrays, *b), blocks)
-        return jax.tree.map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), out)
-
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    batch = jax.sharding.PartitionSpec("batch")
-    return jax.shard_map(local, mesh=mesh, in_specs=(jax.sharding.PartitionSpec(), batch, batch), out_specs=batch,
-                         check_vma=False)(arrays, values, keys)
-
-
 class ChunkRunner:
     """The compiled chunk of a study: B samples' dispersed values -> their results.
 
@@ -153,10 +127,6 @@ class ChunkRunner:
     vector field: batch 12 against 1), and adaptive step control amplifies that to ~1e-6 relative (batch 4 against
     6: 23 % more steps in a phase with table kinks). So chunk sizes that are multiples of ``lanes`` give identical
     datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit.
-
-    The program is traced once per deck structure across processes while the compilation cache is on
-    (:func:`~flightsim_jax._export_cache.compiled_once`): a resumed study, a re-flown sample and every Dask worker
-    only compile it, and the compilation cache answers that too.
     """
 
     def __init__(self, spec: MissionSpec, chunk: int, devices=None, lanes: int = 4, dispersions=None):
@@ -172,7 +142,24 @@ class ChunkRunner:
             raise InputError(f"chunk: expected a positive multiple of lanes x devices ({lanes} x {nd}), got {chunk}")
         self.chunk, self.lanes = int(chunk), int(lanes)
         mesh = jax.sharding.Mesh(np.asarray(self.devices), ("batch",))
-        self.sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+        spec_b = jax.sharding.PartitionSpec("batch")
+        self.sharding = jax.sharding.NamedSharding(mesh, spec_b)
+        program, resolution = self.program, self.dset.resolution
+        mu = program.models.gravity.mu()
+
+        def one(values, key):  # each sample its own trajectory key (its sensors' noise): dispersions.sample_key
+            result = run_mission(sample_program(resolution, program, values, key))
+            end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
+            return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
+
+        def local(values, keys):  # this device's samples, `lanes` at a time
+            blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]),
+                                  (values, keys))
+            out = jax.lax.map(lambda b: jax.vmap(one)(*b), blocks)
+            return jax.tree.map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), out)
+
+        sharded = jax.shard_map(local, mesh=mesh, in_specs=(spec_b, spec_b), out_specs=spec_b, check_vma=False)
+        self._fn = jax.jit(sharded, in_shardings=(self.sharding, self.sharding), out_shardings=self.sharding)
         self._compiled = None
         self.compile_s = None
 
@@ -183,17 +170,13 @@ class ChunkRunner:
         """The trajectory keys (``Program.key``) of samples ``indices``: :func:`~.dispersions.sample_key` each."""
         return jax.device_get(draw_keys(seed, indices))
 
-    def _arguments(self, values, keys):
-        return (self.program, self.dset.resolution, tuple(self.devices), self.lanes,
-                *jax.device_put((values, keys), self.sharding))
-
     def compile(self):
         if self._compiled is None:
             t = time.perf_counter()
             zeros = np.zeros(self.chunk, np.int64)
+            example = jax.device_put((self.values(0, zeros), self.keys(0, zeros)), self.sharding)
             with cacheable():
-                self._compiled = compiled_once("montecarlo.chunk", _fly_chunk,
-                                               *self._arguments(self.values(0, zeros), self.keys(0, zeros)))
+                self._compiled = self._fn.lower(*example).compile()
             self.compile_s = time.perf_counter() - t
         return self._compiled
 
@@ -207,7 +190,7 @@ class ChunkRunner:
         padded = np.concatenate([indices, np.full(self.chunk - n, indices[-1])])
         values = self.values(seed, padded)
         keys = self.keys(seed, padded)
-        out = jax.device_get(self.compile()(*self._arguments(values, keys)))
+        out = jax.device_get(self.compile()(*jax.device_put((values, keys), self.sharding)))
         return jax.tree.map(lambda a: np.asarray(a)[:n], (values, *out))
 
 
