@@ -412,9 +412,10 @@ def perturbed_together(carry, *sources):
     ``_resolve_perturb_val``) find which carry leaves have a non-zero tangent by a fixpoint that re-traces or
     re-transforms the loop body once more for every round in which that set grows, and every round traces the nested
     solves inside again. Leaves that start at a constant (a zero time history, a step-size hint) and take a
-    perturbed value in the first iteration cost a round each; starting them perturbed makes the first round the last.
-    Only leaves that any differentiated flight perturbs by its end belong here: a leaf perturbed needlessly costs
-    derivative work at run time. XLA folds the zero term away."""
+    perturbed value in the first iteration cost a round each; started perturbed, they cost none (measured: the
+    sampled-data reverse test's equinox passes 37 -> 29; the loops inside diffrax keep theirs). Only leaves that any
+    differentiated flight perturbs by its end belong here: a leaf perturbed needlessly costs derivative work at run
+    time. Values are unchanged."""
     floats = [a for a in jax.tree.leaves((carry, sources)) if eqx.is_inexact_array(a)]
     if not floats:
         return carry
