@@ -21,8 +21,8 @@ evaluations (median, max), wall time. ``--costs`` adds the cost of one Jacobian 
 (``jacfwd``: n tangents, target <= n + 1 forward runs; ``jacrev``: one reverse pass per achieve) and their
 compile times. ``--new-process`` also times the first ``value_and_jacobian`` in two new processes one after the other,
 with a persistent compilation cache (as ``flightsim target`` has) that is empty for the first and filled by it for the
-second: XLA's part and the exported traced programs (:mod:`flightsim_jax._export_cache`). The load average is printed with every
-timing: the machine is shared. Last line: ``BENCH_SUMMARY {...}`` (JSON).
+second: XLA's part and the exported traced programs (:mod:`flightsim_jax._export_cache`). The load average is
+printed with every timing: the machine is shared. Last line: ``BENCH_SUMMARY {...}`` (JSON).
 """
 
 import argparse
