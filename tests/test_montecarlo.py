@@ -344,7 +344,9 @@ def test_dask_local_cluster_reruns_the_chunk_of_a_killed_worker(tmp_path, spec, 
                     killed["chunks"] = M.chunks_done(out)
                     os.kill(pid, signal.SIGKILL)
                     killed["pid"] = pid
-            except (ValueError, OSError, distributed.TimeoutError):  # no client yet, or it is closing
+            # no client yet (ValueError), one not yet connected to its scheduler (AttributeError: its
+            # ``scheduler`` is still None), or one closing
+            except (ValueError, AttributeError, OSError, distributed.TimeoutError):
                 pass
             time.sleep(0.05)
 
