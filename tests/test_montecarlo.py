@@ -222,7 +222,12 @@ def test_another_study_directory_is_refused(tmp_path, spec, study):
 
 
 def test_two_host_devices(tmp_path, deck_file, spec, study, cache):
-    """The same study sharded over two host devices (a subprocess with two forced CPU devices)."""
+    """The same study over two host devices (a subprocess with two forced CPU devices): bit for bit the dataset of one
+    device. Here each device flies one block of each chunk (B = 2 lanes), one device two; every block is the same
+    compiled program on either device (:class:`~flightsim_jax.studies.montecarlo.ChunkRunner`). (Until stop 19 the
+    chunk was one sharded program, and this test allowed the orbital elements to differ in the last bits, as once
+    measured here; at these settings that program now gave identical datasets too, but the bundled deck at lanes
+    16 differed between 1 and 2 devices in 64 of 84 result leaves at B = 32.)"""
     out = tmp_path / "two"
     run = subprocess.run(_cli(deck_file, "--samples", N, "--chunk", B, "--lanes", LANES, "--seed", SEED,
                               "--out", out, "--no-progress", "--no-report"),
@@ -230,21 +235,18 @@ def test_two_host_devices(tmp_path, deck_file, spec, study, cache):
                          capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout + run.stderr
     assert json.loads((out / "manifest.json").read_text())["devices"] == 2
-    a, b = M.load_dataset(study), M.load_dataset(out)
-    differ = _same(a, b)
-    gaps = {c: float(np.nanmax(np.abs(a[c] - b[c]) / np.abs(a[c]))) for c in differ}
-    print(f"1 vs 2 devices: {len(differ)} columns differ: {gaps}")
-    # the trajectories (event times, states, every other summary quantity) are bit for bit those of one device;
-    # only orbital elements derived from the logged states differ, in the last bits (measured: eccentricity 1 ulp,
-    # apsis radii 4.1e-14 relative: p / (1 - e) at e = 0.9973 on the pad, the apsis altitude then 2.6e-7 m)
-    elements = ("eccentricity", "apoapsis_radius", "periapsis_radius", "apoapsis_altitude", "periapsis_altitude",
-                "semi_major_axis")
-    assert all(c.split(".")[-1] in elements for c in differ), differ
-    for c in differ:
-        if c.endswith("_altitude"):
-            assert np.nanmax(np.abs(a[c] - b[c])) < 8e-7  # [m]
-        else:
-            assert gaps[c] < 1.3e-13
+    assert _same(M.load_dataset(study), M.load_dataset(out)) == []
+
+
+def test_a_chunk_of_one_block_flies_the_rows_of_a_longer_chunk(spec):
+    """B = lanes (one block per chunk) and B = 2 lanes give the same rows bit for bit, as does a chunk of B = 2 lanes
+    flying only its second block's samples: the block program is compiled once per lanes, whatever B (with the chunk
+    one compiled program of its B, a chunk of a single block was fused otherwise: on this deck at lanes 4, 61 of its
+    79 result leaves differed in the last bits)."""
+    longer = M.ChunkRunner(spec, 8, lanes=4)
+    first, last = M.ChunkRunner(spec, 4, lanes=4).run(SEED, np.arange(4)), longer.run(SEED, np.arange(4, 8))
+    for a, b, c in zip(jax.tree.leaves(first), jax.tree.leaves(last), jax.tree.leaves(longer.run(SEED, np.arange(8)))):
+        np.testing.assert_array_equal(np.concatenate([a, b]), c)
 
 
 # --- statistics, from the dataset ---------------------------------------------------------------------------

@@ -1,11 +1,11 @@
 """Monte Carlo studies (DESIGN 7): a deck, its dispersions, a root seed, N samples in chunks of B, streamed to a
 Parquet dataset.
 
-Each chunk is one compiled, ``vmap``ped :func:`~flightsim_jax.executive.trajectory.run_mission` over
-``resolution.apply(program, values)`` (the deck's values at the dispersed paths; :mod:`.dispersions`) with the
-sample's own trajectory key (``Program.key = dispersions.sample_key(seed, i)``: each sample its own sensor noise,
-the same alone or in any chunk), its batch
-axis sharded over the local devices (``jax.sharding.NamedSharding`` on a one-axis ``Mesh``). The chunk is
+A chunk is flown in blocks of ``lanes`` samples, each block one call of one compiled, ``vmap``ped
+:func:`~flightsim_jax.executive.trajectory.run_mission` over ``resolution.apply(program, values)`` (the deck's
+values at the dispersed paths; :mod:`.dispersions`) with the sample's own trajectory key (``Program.key =
+dispersions.sample_key(seed, i)``: each sample its own sensor noise, the same alone or in any chunk), the blocks
+dispatched over the local devices (:class:`ChunkRunner`). The chunk is
 written as ``chunks/chunk-NNNNN.parquet`` (temporary file, then ``os.replace``: a chunk file exists whole or not
 at all), then ``manifest.json`` (deck hash, seed, N, B, versions, chunks done; written the same way). A rerun
 skips the chunks whose files exist, so a killed study resumes to exactly the dataset of an uninterrupted one; a
@@ -120,13 +120,22 @@ def study_spec(spec: MissionSpec) -> MissionSpec:
 class ChunkRunner:
     """The compiled chunk of a study: B samples' dispersed values -> their results.
 
-    The batch axis is sharded over ``devices`` (``NamedSharding`` on a one-axis ``Mesh``; ``shard_map`` gives each
-    device its B / n_devices samples), and each device flies its samples ``lanes`` at a time (``lax.map`` over
-    blocks of a ``vmap`` of width ``lanes``). Every sample is therefore computed by the same compiled ``lanes``-wide
-    code whatever B is: XLA's code for a batch axis of another width can differ in the last bit (measured on the
-    vector field: batch 12 against 1), and adaptive step control amplifies that to ~1e-6 relative (batch 4 against
-    6: 23 % more steps in a phase with table kinks). So chunk sizes that are multiples of ``lanes`` give identical
-    datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit.
+    A chunk is flown ``lanes`` samples at a time: every block of ``lanes`` samples is one call of the same compiled
+    ``vmap`` of width ``lanes`` (compiled once per device), the blocks dispatched round-robin over ``devices``
+    before any result is read, so that the devices fly theirs at the same time (JAX's dispatch is asynchronous).
+    Every sample is therefore computed by the same compiled code whatever B and the device count: XLA's code for
+    a batch axis of another width can differ in the last bit (measured on the vector field: batch 12 against 1),
+    and adaptive step control amplifies that to ~1e-6 relative (batch 4 against 6: 23 % more steps in a phase
+    with table kinks). So chunk sizes that are multiples of ``lanes``, on any device count, give identical
+    datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit. A chunk flies
+    only the blocks that hold its samples (the last block padded with copies of its last sample).
+
+    Until stop 19 a chunk was one compiled program of its B, sharded over the devices (``shard_map`` over a
+    ``Mesh``, ``lax.map`` over each device's blocks). XLA compiled the same block differently in different
+    surroundings, so that was not true: a device with a single block (B = lanes x devices) compiled it outside any
+    loop, fused otherwise (the small test deck at lanes 4: B = 4 against 8, 61 of 79 result leaves differed in the
+    last bits, by up to 1e-6 relative), and the bundled deck at lanes 16 differed between 1 and 2 devices in 64 of
+    84 result leaves at B = 32 and 2 of 84 at B = 64.
     """
 
     def __init__(self, spec: MissionSpec, chunk: int, devices=None, lanes: int = 4, dispersions=None):
@@ -141,9 +150,6 @@ class ChunkRunner:
         if chunk < 1 or chunk % (nd * lanes):
             raise InputError(f"chunk: expected a positive multiple of lanes x devices ({lanes} x {nd}), got {chunk}")
         self.chunk, self.lanes = int(chunk), int(lanes)
-        mesh = jax.sharding.Mesh(np.asarray(self.devices), ("batch",))
-        spec_b = jax.sharding.PartitionSpec("batch")
-        self.sharding = jax.sharding.NamedSharding(mesh, spec_b)
         program, resolution = self.program, self.dset.resolution
         mu = program.models.gravity.mu()
 
@@ -152,14 +158,7 @@ class ChunkRunner:
             end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
             return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
 
-        def local(values, keys):  # this device's samples, `lanes` at a time
-            blocks = jax.tree.map(lambda a: a.reshape((a.shape[0] // self.lanes, self.lanes) + a.shape[1:]),
-                                  (values, keys))
-            out = jax.lax.map(lambda b: jax.vmap(one)(*b), blocks)
-            return jax.tree.map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), out)
-
-        sharded = jax.shard_map(local, mesh=mesh, in_specs=(spec_b, spec_b), out_specs=spec_b, check_vma=False)
-        self._fn = jax.jit(sharded, in_shardings=(self.sharding, self.sharding), out_shardings=self.sharding)
+        self._block = jax.jit(jax.vmap(one))  # `lanes` samples
         self._compiled = None
         self.compile_s = None
 
@@ -171,12 +170,13 @@ class ChunkRunner:
         return jax.device_get(draw_keys(seed, indices))
 
     def compile(self):
+        """The block program compiled for each device (a list, in ``devices`` order)."""
         if self._compiled is None:
             t = time.perf_counter()
-            zeros = np.zeros(self.chunk, np.int64)
-            example = jax.device_put((self.values(0, zeros), self.keys(0, zeros)), self.sharding)
+            zeros = np.zeros(self.chunk, np.int64)  # the chunk's draws compiled too, as part of its program
+            example = jax.tree.map(lambda a: a[:self.lanes], (self.values(0, zeros), self.keys(0, zeros)))
             with cacheable():
-                self._compiled = self._fn.lower(*example).compile()
+                self._compiled = [self._block.lower(*jax.device_put(example, d)).compile() for d in self.devices]
             self.compile_s = time.perf_counter() - t
         return self._compiled
 
@@ -190,7 +190,13 @@ class ChunkRunner:
         padded = np.concatenate([indices, np.full(self.chunk - n, indices[-1])])
         values = self.values(seed, padded)
         keys = self.keys(seed, padded)
-        out = jax.device_get(self.compile()(*jax.device_put((values, keys), self.sharding)))
+        compiled = self.compile()
+        flown = []  # every block dispatched before any is read: the devices fly theirs at the same time
+        for j, start in enumerate(range(0, n, self.lanes)):  # the blocks that hold a sample of indices
+            d = j % len(self.devices)
+            block = jax.tree.map(lambda a: a[start:start + self.lanes], (values, keys))
+            flown.append(compiled[d](*jax.device_put(block, self.devices[d])))
+        out = jax.tree.map(lambda *blocks: np.concatenate(blocks), *jax.device_get(flown))
         return jax.tree.map(lambda a: np.asarray(a)[:n], (values, *out))
 
 
