@@ -6,6 +6,9 @@ reverse-mode flight: ~65-95 s of tracing against ~150 s of XLA; its forward-mode
 program wrapped with :func:`traced_once` is traced once per argument structure and exported (``jax.export``: its
 StableHLO, serialised) into ``<cache>/exported/``; a later process with the same structure deserialises it and
 only compiles, which the compilation cache then answers too. The result is the same program, so the same numbers.
+:func:`compiled_once` does the same for a program compiled ahead of time on a given device, which may close over
+arrays (a Monte Carlo study's block program, which holds the dispersed Program's values as constants: they enter
+its key by value; :class:`~flightsim_jax.studies.montecarlo.ChunkRunner`).
 
 Active while a persistent compilation cache directory is configured (``jax_compilation_cache_dir``: the studies and
 the study commands set it, :func:`~flightsim_jax.studies.compilation_cache.enable_compilation_cache`) and equinox's
@@ -34,6 +37,7 @@ from pathlib import Path
 import equinox as eqx
 import equinox._errors as eqx_errors  # the runtime-error mode error_if reads when it is traced
 import jax
+import numpy as np
 
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 _VERSIONED = ("jax", "jaxlib", "diffrax", "equinox", "optimistix")
@@ -57,13 +61,17 @@ def _directory():
     return None if not path else Path(path) / "exported"
 
 
-def program_key(name: str, args) -> str | None:
+def program_key(name: str, args, constants=None) -> str | None:
     """The cache key of program ``name`` called with ``args`` (see the module docstring), or None when some part of
-    the arguments has no stable description."""
+    the arguments has no stable description. ``constants``: a pytree that the program closes over (its arrays are
+    constants of the traced program), described by value: every array's bytes too."""
     leaves, treedef = jax.tree.flatten(args)
     described = [f"{a.dtype}{a.shape}{getattr(a, 'weak_type', False)}" if eqx.is_array(a) else f"={a!r}"
                  for a in leaves]
-    text = "\n".join([name, str(treedef), *described])
+    const_leaves, const_treedef = jax.tree.flatten(constants)
+    valued = [f"{a.dtype}{a.shape}:{hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()}"
+              if eqx.is_array(a) else f"={a!r}" for a in const_leaves]
+    text = "\n".join([name, str(treedef), *described, "constants", str(const_treedef), *valued])
     if _ADDRESS.search(text):
         return None
     context = [*_context(), f"x64 {jax.config.jax_enable_x64}", f"EQX_ON_ERROR {eqx_errors.EQX_ON_ERROR}"]
@@ -122,6 +130,32 @@ def _load(directory: Path, key: str):
         return None
 
 
+def _entry(name: str, fn, args, constants=None):
+    """The exported program of ``fn`` at ``args``' structure (loaded, or traced and written now): ``(jitted call of
+    its array leaves, output skeleton)``; None where the cache does not apply to this call (module docstring)."""
+    # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported; and
+    # an exported program is not transformed further (under vmap, say): it is traced into the enclosing one
+    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
+    directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" and not traced else None
+    key = None if directory is None else program_key(name, args, constants)
+    if key is None:
+        return None
+    entry = _loaded.get(key)
+    if entry is None:
+        entry = _load(directory, key) or _export(fn, args, directory, key)
+        _loaded[key] = entry
+    return None if entry is _UNEXPORTABLE else entry
+
+
+def _arrays(args) -> list:
+    return jax.tree.leaves(eqx.filter(args, eqx.is_array))
+
+
+def _rebuild(skeleton, out_leaves):
+    out_tree, out_static = skeleton
+    return eqx.combine(jax.tree.unflatten(jax.tree.structure(out_tree), out_leaves), out_static)
+
+
 def traced_once(name: str, fn):
     """``fn`` (a pure function of pytrees: its array leaves are the inputs, every other leaf is static), traced at most
     once per argument structure across processes while a compilation cache directory is configured (module
@@ -129,21 +163,26 @@ def traced_once(name: str, fn):
 
     @functools.wraps(fn)
     def call(*args):
-        # equinox's runtime checks are host callbacks unless they return NaN: such a program cannot be exported; and
-        # an exported program is not transformed further (under vmap, say): it is traced into the enclosing one
-        traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
-        directory = _directory() if eqx_errors.EQX_ON_ERROR == "nan" and not traced else None
-        key = None if directory is None else program_key(name, args)
-        if key is None:
-            return fn(*args)
-        entry = _loaded.get(key)
+        entry = _entry(name, fn, args)
         if entry is None:
-            entry = _load(directory, key) or _export(fn, args, directory, key)
-            _loaded[key] = entry
-        if entry is _UNEXPORTABLE:
             return fn(*args)
-        compiled, (out_tree, out_static) = entry
-        out_leaves = compiled(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
-        return eqx.combine(jax.tree.unflatten(jax.tree.structure(out_tree), out_leaves), out_static)
+        jitted, skeleton = entry
+        return _rebuild(skeleton, jitted(*_arrays(args)))
 
     return call
+
+
+def compiled_once(name: str, fn, args, device, constants):
+    """``fn`` compiled ahead of time for ``args``' structure on ``device``, as ``jax.jit(fn).lower(*args).compile()``
+    there, with its tracing shared across processes like :func:`traced_once`'s: a callable of arguments of that
+    structure (their arrays on ``device``; the static leaves are those of ``args``). ``fn`` may close over arrays:
+    ``constants`` is all that it closes over, and it enters the key by value (the exported program holds those
+    arrays as constants, as the program traced here does). For a program compiled before it first runs (a Monte
+    Carlo study's block: its compile time is reported apart from its run)."""
+    placed = jax.device_put(args, device)
+    entry = _entry(name, fn, args, constants)
+    if entry is None:
+        return jax.jit(fn).lower(*placed).compile()
+    jitted, skeleton = entry
+    compiled = jitted.lower(*_arrays(placed)).compile()
+    return lambda *a: _rebuild(skeleton, compiled(*_arrays(a)))

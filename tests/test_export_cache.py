@@ -117,3 +117,35 @@ def test_no_key_for_an_address_nothing_written_without_a_directory_or_under_vmap
     with cacheable():
         np.testing.assert_array_equal(jax.vmap(wrapped)(np.arange(3.0)), np.arange(3.0) + 1)
     assert calls == [1, 1] and not list(tmp_path.iterdir())
+
+
+def test_compiled_once_traces_once_across_processes_keyed_by_its_constants(tmp_path, monkeypatch):
+    """The ahead-of-time variant (a Monte Carlo study's block program): compiled on a device without running, traced
+    once per argument structure and value of what it closes over; a process that has not loaded the entry
+    (``_loaded`` emptied) reads it from disk instead of tracing, and other constants are another program."""
+    traces = []
+
+    def scaled_by(factor):
+        def scaled(x):
+            traces.append(float(factor[0]))
+            return {"y": x * factor, "n": 2}
+
+        return scaled
+
+    monkeypatch.setattr(_export_cache, "_directory", lambda: tmp_path)
+    monkeypatch.setattr(_export_cache, "_loaded", {})
+    x, two, device = np.arange(3.0), np.array([2.0]), jax.devices()[0]
+    with cacheable():
+        first = _export_cache.compiled_once("p", scaled_by(two), (x,), device, two)
+        assert traces == [2.0] and len(list(tmp_path.glob("*.stablehlo"))) == 1
+        monkeypatch.setattr(_export_cache, "_loaded", {})  # as a new process
+        again = _export_cache.compiled_once("p", scaled_by(two), (x,), device, two)
+        assert traces == [2.0]
+        out = again(jax.device_put(x + 1.0, device))
+        np.testing.assert_array_equal(out["y"], (x + 1.0) * 2.0)
+        assert out["n"] == 2
+        np.testing.assert_array_equal(first(jax.device_put(x, device))["y"], x * 2.0)
+        three = np.array([3.0])
+        np.testing.assert_array_equal(
+            _export_cache.compiled_once("p", scaled_by(three), (x,), device, three)(x)["y"], x * 3.0)
+    assert traces == [2.0, 3.0] and len(list(tmp_path.glob("*.stablehlo"))) == 2

@@ -162,12 +162,19 @@ def test_rerun_one_sample_bit_for_bit(study):
 
 def test_killed_study_resumes_to_the_uninterrupted_dataset(tmp_path, deck_file, spec, study, cache):
     """The study process is held after its first chunk (``on_chunk``), so the SIGKILL lands mid-study whatever the
-    machine's load (a poll for the first chunk file could see all three written before the kill)."""
+    machine's load (a poll for the first chunk file could see all three written before the kill).
+
+    That process flies the block program that this module's study exported (``compiled_once``) without tracing it:
+    its executive refuses to be traced, and the first chunk is written all the same."""
     out = tmp_path / "killed"
     script = (
         "import time\n"
+        "from flightsim_jax.executive import trajectory\n"
         "from flightsim_jax.mission.deck import load_deck\n"
         "from flightsim_jax.studies import montecarlo as M\n"
+        "def refuse(*args, **kwargs):\n"
+        "    raise AssertionError('the executive was traced')\n"
+        "trajectory._phase_solve = refuse\n"
         "def hold(c, seconds):\n"
         "    if c == 0:\n"
         "        time.sleep(600)\n"

@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError
+from .._export_cache import compiled_once
 from .._math.orbits import orbital_elements
 from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
@@ -130,6 +131,11 @@ class ChunkRunner:
     datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit. A chunk flies
     only the blocks that hold its samples (the last block padded with copies of its last sample).
 
+    The block program is traced once per deck, dispersions and lanes across processes while the compilation cache
+    is on (:func:`~flightsim_jax._export_cache.compiled_once`, keyed by the Program's and the dispersions' values,
+    which it holds as constants): a resumed study, a re-flown sample and every Dask worker only compile it, and the
+    compilation cache answers that too.
+
     Until stop 19 a chunk was one compiled program of its B, sharded over the devices (``shard_map`` over a
     ``Mesh``, ``lax.map`` over each device's blocks). XLA compiled the same block differently in different
     surroundings, so that was not true: a device with a single block (B = lanes x devices) compiled it outside any
@@ -158,7 +164,7 @@ class ChunkRunner:
             end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
             return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
 
-        self._block = jax.jit(jax.vmap(one))  # `lanes` samples
+        self._block = jax.vmap(one)  # `lanes` samples
         self._compiled = None
         self.compile_s = None
 
@@ -176,7 +182,8 @@ class ChunkRunner:
             zeros = np.zeros(self.chunk, np.int64)  # the chunk's draws compiled too, as part of its program
             example = jax.tree.map(lambda a: a[:self.lanes], (self.values(0, zeros), self.keys(0, zeros)))
             with cacheable():
-                self._compiled = [self._block.lower(*jax.device_put(example, d)).compile() for d in self.devices]
+                self._compiled = [compiled_once("montecarlo.block", self._block, example, d,
+                                                (self.program, self.dset.resolution)) for d in self.devices]
             self.compile_s = time.perf_counter() - t
         return self._compiled
 
