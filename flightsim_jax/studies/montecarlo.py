@@ -131,17 +131,17 @@ class ChunkRunner:
     datasets, and a sample re-flown in a block of copies of itself reproduces its row bit for bit. A chunk flies
     only the blocks that hold its samples (the last block padded with copies of its last sample).
 
+    Until stop 19 a chunk was one compiled program of its B, sharded over the devices (``shard_map`` over a
+    ``Mesh``, ``lax.map`` over each device's blocks), and XLA compiled the same block differently in different
+    surroundings: a device with a single block (B = lanes x devices) compiled it outside any loop, fused otherwise
+    (the small test deck at lanes 4: B = 4 against 8, 61 of 79 result leaves differed in the last bits, by up to
+    1e-6 relative), and the bundled deck at lanes 16 differed between 1 and 2 devices in 64 of 84 result leaves at
+    B = 32 and 2 of 84 at B = 64.
+
     The block program is traced once per deck, dispersions and lanes across processes while the compilation cache
     is on (:func:`~flightsim_jax._export_cache.compiled_once`, keyed by the Program's and the dispersions' values,
     which it holds as constants): a resumed study, a re-flown sample and every Dask worker only compile it, and the
     compilation cache answers that too.
-
-    Until stop 19 a chunk was one compiled program of its B, sharded over the devices (``shard_map`` over a
-    ``Mesh``, ``lax.map`` over each device's blocks). XLA compiled the same block differently in different
-    surroundings, so that was not true: a device with a single block (B = lanes x devices) compiled it outside any
-    loop, fused otherwise (the small test deck at lanes 4: B = 4 against 8, 61 of 79 result leaves differed in the
-    last bits, by up to 1e-6 relative), and the bundled deck at lanes 16 differed between 1 and 2 devices in 64 of
-    84 result leaves at B = 32 and 2 of 84 at B = 64.
     """
 
     def __init__(self, spec: MissionSpec, chunk: int, devices=None, lanes: int = 4, dispersions=None):
