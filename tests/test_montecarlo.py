@@ -248,8 +248,8 @@ def test_two_host_devices(tmp_path, deck_file, spec, study, cache):
 def test_a_chunk_of_one_block_flies_the_rows_of_a_longer_chunk(spec):
     """B = lanes (one block per chunk) and B = 2 lanes give the same rows bit for bit, as does a chunk of B = 2 lanes
     flying only its second block's samples: the block program is compiled once per lanes, whatever B (with the chunk
-    one compiled program of its B, a chunk of a single block was fused otherwise: on this deck at lanes 4, 61 of its
-    79 result leaves differed in the last bits)."""
+    one compiled program of its B, XLA compiled a chunk of a single block otherwise: on this deck at lanes 4, 61 of
+    its 79 result leaves differed in the last bits)."""
     longer = M.ChunkRunner(spec, 8, lanes=4)
     first, last = M.ChunkRunner(spec, 4, lanes=4).run(SEED, np.arange(4)), longer.run(SEED, np.arange(4, 8))
     for a, b, c in zip(jax.tree.leaves(first), jax.tree.leaves(last), jax.tree.leaves(longer.run(SEED, np.arange(8)))):

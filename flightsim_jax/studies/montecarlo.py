@@ -133,10 +133,11 @@ class ChunkRunner:
 
     Until stop 19 a chunk was one compiled program of its B, sharded over the devices (``shard_map`` over a
     ``Mesh``, ``lax.map`` over each device's blocks), and XLA compiled the same block differently in different
-    surroundings: a device with a single block (B = lanes x devices) compiled it outside any loop, fused otherwise
-    (the small test deck at lanes 4: B = 4 against 8, 61 of 79 result leaves differed in the last bits, by up to
-    1e-6 relative), and the bundled deck at lanes 16 differed between 1 and 2 devices in 64 of 84 result leaves at
-    B = 32 and 2 of 84 at B = 64.
+    surroundings, most of all where a device had a single block (B = lanes x devices): the small test deck at
+    lanes 4, B = 4 against 8, differed in 61 of 79 result leaves, by up to 1e-6 relative; the bundled deck at lanes
+    16 differed between 1 and 2 devices in 64 of 84 result leaves at B = 32, and in 2 of 84 at B = 64 (two blocks
+    per device). Padding a single block's buffers to two and passing the loop's trip count as an argument made the
+    1-device cases agree but not the 2-device ones.
 
     The block program is traced once per deck, dispersions and lanes across processes while the compilation cache
     is on (:func:`~flightsim_jax._export_cache.compiled_once`, keyed by the Program's and the dispersions' values,
