@@ -1,11 +1,24 @@
 """Reverse-mode derivatives through ``simulate`` (default RecursiveCheckpointAdjoint) against central finite
 differences of the same compiled function, Richardson-extrapolated (as in ``tests/test_guidance.py``):
-``(4 D(h/2) - D(h)) / 3`` cancels the O(h^2) truncation error of the central difference ``D``, leaving
-O(h^4) and the solver's noise (rtol = atol = 1e-12) divided by h."""
+``(4 D(h/2) - D(h)) / 3`` cancels the O(h^2) truncation error of the central difference ``D``.
+
+**Error model.** What is left is the O(h^4) truncation and the solver's noise. The step-size controller picks
+another step sequence when the input moves, so the flown value carries a noise ``delta`` (rtol = atol = 1e-12 per
+step, accumulated over the steps) that is not a smooth function of the input. If every value the difference uses is
+within ``delta`` of a smooth curve, the Richardson combination is within ``3 delta / h`` of that curve's
+derivative: ``4 (2 delta) / (2 h/2) / 3 + (2 delta) / (2 h) / 3``. The test measures ``delta`` on the machine it runs on
+(:func:`value_noise`: residuals of a quartic least-squares fit to 17 values over ``[x - h, x + h]``, the
+difference's own four among them) and bounds the relative gap by :data:`NOISE_MARGIN` times ``3 delta / (h |g|)``.
+The truncation is negligible beside it: the O(h^2) term of ``D`` is 1e-6 .. 2e-5 relative at these steps, and the
+O(h^4) term left is smaller by ``(h / L)^2 / 80`` with ``L`` the input's scale (40 deg, 0.1 in C_D): below 1e-11.
+The adjoint's derivative is exact for its own step sequence; that sequence's discretisation error varies over the
+input's scale ``L``, not over ``h``, so its slope adds ``delta / L`` (another factor h / L smaller).
+"""
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import flightsim_jax as fs
@@ -15,6 +28,10 @@ from flightsim_jax.vehicle import ConstantDrag, RigidMass
 from flightsim_jax.verification import nesc
 
 TOL = 1e-12  # solver rtol = atol
+NOISE_POINTS = 17  # equispaced over [x - h, x + h]: x +- h and x +- h/2 among them
+NOISE_MARGIN = 3.0
+"""The measured ``delta`` is the largest of 17 residuals of a five-parameter fit, which sees part of the noise as
+curve: a factor 3 covers a noise the fit underestimates by that much."""
 
 
 def richardson(value, x, h):
@@ -23,10 +40,24 @@ def richardson(value, x, h):
     return (4 * central(0.5 * h) - central(h)) / 3
 
 
+def value_noise(value, x, h):
+    """``delta``: the largest deviation of ``value`` from a smooth curve over ``[x - h, x + h]`` (the residuals of a
+    least-squares quartic through :data:`NOISE_POINTS` equispaced values)."""
+    s = np.linspace(-1.0, 1.0, NOISE_POINTS)
+    f = np.array([value(x + h * si) for si in s])
+    fit = np.polynomial.polynomial.Polynomial.fit(s, f, 4)
+    return float(np.max(np.abs(f - fit(s))))
+
+
+def fd_bound(value, x, h, g):
+    """The bound on ``|g / richardson(value, x, h) - 1|`` from the error model (module docstring)."""
+    return NOISE_MARGIN * 3.0 * value_noise(value, x, h) / (h * abs(g))
+
+
 # --- (a) NESC case 6: final altitude against the drag coefficient -----------------------------------
 
 CD0 = 0.1
-CD_STEP = 5e-3  # plain central differences: 1.9e-5 relative (truncation); Richardson: 6e-10 (solver noise)
+CD_STEP = 5e-3  # plain central differences: 1.9e-5 relative (truncation)
 
 
 @pytest.fixture(scope="module")
@@ -43,22 +74,23 @@ def case6():
     g, status = grad(jnp.asarray(CD0))
     value = lambda cd: float(final_altitude(jnp.asarray(cd))[0])
     fd = richardson(value, CD0, CD_STEP)
-    return float(g), fd, int(status), value(CD0)
+    return float(g), fd, int(status), value(CD0), fd_bound(value, CD0, CD_STEP, float(g))
 
 
 def test_case6_altitude_gradient_matches_fd(case6):
-    g, fd, status, h = case6
+    g, fd, status, h, bound = case6
     assert status == 0
     assert 4000.0 < h < 6000.0  # the NESC case: ~16 300 ft at 30 s
     assert g > 0.0  # more drag, slower fall, higher at 30 s
-    assert abs(g / fd - 1.0) <= 2e-9  # measured 6.3e-10
+    print(f"case 6: |g / fd - 1| = {abs(g / fd - 1.0):.3g}, error-model bound {bound:.3g}")
+    assert abs(g / fd - 1.0) <= bound
 
 
 # --- (b) cannonball on a rotating WGS-84 Earth: range against the launch flight-path angle ---------
 
 EARTH = EllipsoidalEarth()
 GAMMA0 = 40.0  # launch flight-path angle [deg]
-GAMMA_STEP = 0.1  # [deg]; plain central differences: 9.8e-7 relative (truncation); Richardson: 7e-10
+GAMMA_STEP = 0.1  # [deg]; plain central differences: 9.8e-7 relative (truncation)
 
 
 def _cannonball_models():
@@ -87,17 +119,18 @@ def cannonball():
     g, (status, t_impact) = grad(jnp.asarray(GAMMA0))
     value = lambda gam: float(cannonball_range(jnp.asarray(gam))[0])
     fd = richardson(value, GAMMA0, GAMMA_STEP)
-    return float(g), fd, int(status), float(t_impact), value(GAMMA0)
+    return float(g), fd, int(status), float(t_impact), value(GAMMA0), fd_bound(value, GAMMA0, GAMMA_STEP, float(g))
 
 
 def test_cannonball_stops_at_ground_impact(cannonball):
-    _, _, status, t_impact, rng = cannonball
+    _, _, status, t_impact, rng, _ = cannonball
     assert status == 1  # the root-found impact event, not t1
     assert 10.0 < t_impact < 300.0
     assert rng > 1000.0
 
 
 def test_cannonball_range_gradient_matches_fd(cannonball):
-    g, fd, *_ = cannonball
+    g, fd, *_, bound = cannonball
     assert g > 0.0  # below the optimum angle, steeper goes further
-    assert abs(g / fd - 1.0) <= 2.2e-9  # measured 7.2e-10
+    print(f"cannonball: |g / fd - 1| = {abs(g / fd - 1.0):.3g}, error-model bound {bound:.3g}")
+    assert abs(g / fd - 1.0) <= bound

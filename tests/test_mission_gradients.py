@@ -124,31 +124,29 @@ def test_every_event_fires_and_every_entry_is_nonzero(problem):
     assert np.all(np.isfinite(problem["jac_fwd"])) and np.all(problem["jac_fwd"] != 0.0)
 
 
-FWD_REV_RTOL_ECCENTRICITY = 6e-8
-"""Forward vs reverse mode on the recorded step sequence, d(eccentricity)/d(each parameter), relative per entry:
-3x the worst measured, 2.0e-8 (columns thrust, Isp, pitch: 1.35e-8, 1.96e-8, 1.80e-8), with the package's XLA flags
-(:data:`flightsim_jax._config.FAST_CPU_COMPILE_FLAGS`).
+ULP_MOVES = tuple((i, k) for i in range(3) for k in (-3, -1, 1, 2))
+"""Moves of the inputs, each one parameter by k units in the last place, over which float64's resolution of the
+Jacobian is measured (:func:`_rounding_resolution`). Twelve samples: the response to a single one-ulp move is one
+draw of the rounding, which differs from CPU to CPU by a factor of eight (the eccentricity row moved by 2.5e-9 on one
+machine, 1.7e-8 on another, where the forward-reverse gap was 2.2e-8 and 2.0e-8)."""
+FWD_REV_MARGIN = 2.0
+"""Forward vs reverse mode on the recorded step sequence, each entry relative, is bounded by this times the sum of
+the two programs' resolutions of it.
 
-That is how finely float64 resolves these derivatives at all: moving the stage-1 thrust by one unit in the last place
-moves the forward-mode eccentricity row by 1.2e-8, 1.7e-8, 1.6e-8 (the pitch by one ulp: 9.7e-9 ... 1.4e-8), and the
-test measures that response too (:func:`test_forward_equals_reverse`). The two programs round differently, so they
-agree to that resolution and no better. The issue's 1e-9 was met under XLA's default fusion emitters (9.3e-10) by
-arithmetic that happened to round alike in the two programs; the same resolution measured there was 1.6e-8.
+Error model: both programs differentiate the same discrete flight, so in exact arithmetic they agree; each one's
+rounding moves its result by up to its resolution (the largest response to the :data:`ULP_MOVES`, which change the
+exact derivative by ~1e-15 relative), so the gap is at most the sum. The margin covers a rounding tail the twelve
+(forward) and four (reverse) samples did not reach. The package's XLA flags
+(:data:`flightsim_jax._config.FAST_CPU_COMPILE_FLAGS`) are in force; the issue's 1e-9 was met under XLA's default
+fusion emitters (9.3e-10) by arithmetic that happened to round alike in the two programs, not by a finer resolution.
 
 Before the replay (each mode on its own adaptive steps) the gap was 1.27e-6: the two compiled programs' primal
 solves differ in the last bits, which flips some accept/reject decisions of the step-size controller, and each
-mode differentiated its own step sequence: that comparison (the bound's failing case) exceeds this bound twentyfold."""
-FWD_REV_SEMI_MAJOR_AXIS_M = 2e-6
-"""[m] Forward vs reverse mode, d(semi-major axis)/d(each parameter) times the parameter (the final semi-major axis'
-response to a 100 % change of it): 3x the worst measured, 6.4e-7 m (pitch; thrust 1.0e-7 m, Isp 4.1e-8 m).
+mode differentiated its own step sequence: that comparison (the bound's failing case) exceeds it twentyfold.
 
-This row is a cancellation residue, compared in absolute terms: E9 cuts the burn off on the semi-major axis, so what
-is left (7.8e-9 m/N, -1.2e-4 m/s, 0.26 m/rad) is ~1e-8 of the unconstrained derivative, and its relative gap
-(1.1e-6 to 1.6e-6 here; 6e-8 to 4.8e-7 when each study compiled its own Jacobian) is rounding of the terms that
-cancelled, which moves with the arithmetic of the compiled program. Moving one input by one unit in the last
-place moves this row by 1.2e-7 to 1.9e-7 relative."""
-
-
+The semi-major axis row is a cancellation residue: E9 cuts the burn off on the semi-major axis, so what is left
+(7.8e-9 m/N, -1.2e-4 m/s, 0.26 m/rad) is ~1e-8 of the unconstrained derivative, and both its gap and its resolution
+(2.6e-7 to 1.7e-6 relative, measured) are rounding of the terms that cancelled."""
 def test_forward_equals_reverse(problem, reverse):
     assert reverse["status"] == 0
     gap_a = abs(reverse["value"][0] / problem["value"][0] - 1)
@@ -159,17 +157,26 @@ def test_forward_equals_reverse(problem, reverse):
     # the two programs' primal solutions (measured with the guided deck: 3.0e-13 relative in a, 3.4e-14 in e)
     assert gap_a < 9e-13
     assert gap_e < 1e-13
-    response_gap = np.abs(problem["jac_fwd"][0] - reverse["jac"][0]) * np.abs(problem["x0"])
-    print(f"semi-major axis response to a 100 % change, forward vs reverse [m]: {response_gap}")
-    assert np.all(gap[1] < FWD_REV_RTOL_ECCENTRICITY), gap
-    assert np.all(response_gap < FWD_REV_SEMI_MAJOR_AXIS_M), response_gap
-    # float64's resolution of the row: the forward-mode row at the thrust one ulp up (the compiled program, new data)
-    x_ulp = problem["x0"].copy()
-    x_ulp[0] = np.nextafter(x_ulp[0], np.inf)
-    moved = _jacobian(dict(problem, x0=x_ulp), "forward")["jac"]
-    resolution = np.abs(moved[1] - problem["jac_fwd"][1]) / np.abs(problem["jac_fwd"][1])
-    print(f"eccentricity row, moved by one ulp of thrust (relative per entry): {resolution}")
-    assert np.max(gap[1]) < 3 * np.max(resolution), (gap[1], resolution)
+    forward_resolution = _rounding_resolution(problem, "forward", problem["jac_fwd"], ULP_MOVES)
+    reverse_resolution = _rounding_resolution(problem, "reverse", reverse["jac"], ((0, 1), (0, -1), (2, 1), (2, -1)))
+    print(f"resolution (largest response to an ulp move, relative per entry): forward {forward_resolution}, "
+          f"reverse {reverse_resolution}")
+    bound = FWD_REV_MARGIN * (forward_resolution + reverse_resolution)
+    assert np.all(gap < bound), (gap, bound)
+
+
+def _rounding_resolution(problem, mode, jac, moves):
+    """float64's resolution of the ``mode`` Jacobian ``jac`` at the deck's values (the compiled program, new data):
+    the largest relative change of each entry when one parameter moves by k units in the last place, over ``moves``
+    ((parameter, k), ...)."""
+    responses = []
+    for i, k in moves:
+        x = problem["x0"].copy()
+        for _ in range(abs(k)):
+            x[i] = np.nextafter(x[i], np.copysign(np.inf, k))
+        moved = _jacobian(dict(problem, x0=x), mode)["jac"]
+        responses.append(np.abs(moved - jac) / np.abs(jac))
+    return np.max(responses, axis=0)
 
 
 FD_RELATIVE_STEP = (1e-4, 3e-4, 3e-5)
