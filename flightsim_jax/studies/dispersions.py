@@ -22,8 +22,9 @@ the list — so a sample is reproducible alone, in any chunk, on any device coun
 dispersion changes no other's draws. The trajectory's own key (``Program.key``, the sensors' noise, DESIGN 8) is
 ``fold_in(fold_in(PRNGKey(seed), i), TRAJECTORY_KEY)`` (:func:`sample_key`): another branch of the same sample key,
 so each sample flies its own noise realisation, reproducible the same ways, and independent of the dispersions.
-Truncated normals are drawn by inverse-CDF sampling (``jax.random.truncated_normal``): exact, never clipped, no
-rejection loop to run out.
+Truncated normals are drawn by inverse-CDF sampling: exact, never clipped, no rejection loop to run out
+(``jax.random.truncated_normal``, or, for bounds far out on one side, the inverse CDF in log space:
+:func:`tail_truncated_normal`).
 
 In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
 
@@ -36,12 +37,14 @@ In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
 
 import dataclasses
 import hashlib
+import math
 from collections.abc import Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import erfcx, ndtri
 
 from .._checks import InputError, deck_error, did_you_mean
 from ..mission.build import SECOND_BREAKPOINTS
@@ -151,11 +154,99 @@ class Uniform(Dispersion):
         return jax.random.uniform(key, shape, dtype=float, minval=self.low, maxval=self.high)
 
 
+ERF_STEPS_MIN = 2.0 ** 32
+"""Fewest float64 values of ``erf(z / sqrt 2)`` between the bounds for ``jax.random.truncated_normal``'s draws.
+
+It draws ``u`` uniform between ``erf(lower / sqrt 2)`` and ``erf(upper / sqrt 2)`` and returns ``sqrt 2
+erfinv(u)``: with both bounds on one side, where ``erf`` nears +-1, ``u`` takes only the float64 values between
+the two (spacing ``2^-53`` below 1), so the conditional CDF of its draws is off by up to about one spacing over the
+interval's mass, ``1 / steps``. At 2^32 steps that is 2.3e-10, below what any Monte Carlo sample resolves (its
+Kolmogorov-Smirnov statistic ~ 1 / sqrt(n)); with fewer (one-sided bounds beyond ~5.03 sigma for a wide interval,
+and beyond ~8.3 sigma no step at all: every draw on a bound) :func:`tail_truncated_normal` draws instead."""
+MAX_ONE_SIDED_SIGMA = 1e4
+"""Largest near bound [sigmas] of a one-sided truncation: there the conditional distribution's width (~1 / |bound|)
+is resolved by float64 ``z`` (spacing ~|bound| eps) and by the log-space CDF (error ~bound^2 eps / 2 in
+``log Phi``) to about bound^2 eps = 2e-8 of itself; further out the draws would be rounding noise."""
+
+
+def erf_steps(lower: float, upper: float) -> float:
+    """Number of float64 values of ``erf(z / sqrt 2)`` between ``lower < upper`` (bounds [sigmas]): the
+    resolution of ``jax.random.truncated_normal``'s draws; ``inf`` when the interval holds 0."""
+    if lower < 0.0 < upper:
+        return math.inf
+    a, b = sorted((abs(lower), abs(upper)))
+    r = math.sqrt(0.5)
+    mass = math.erfc(a * r) - math.erfc(b * r) if a > 1.0 else math.erf(b * r) - math.erf(a * r)
+    return mass / math.ulp(math.nextafter(math.erf(b * r), 0.0))
+
+
+def _log_ndtr(z):
+    """``log Phi(z)`` for ``z <= 0``, to a few ulps (``erfcx`` keeps the relative precision where ``Phi``
+    underflows)."""
+    return jnp.log(0.5 * erfcx(-z * math.sqrt(0.5))) - 0.5 * z * z
+
+
+def _ndtri_log(log_p, newton=2):
+    """``z <= 0`` with ``log Phi(z) = log_p`` (``log_p <= log 1/2``): ``ndtri(exp(log_p))``, or where ``exp``
+    underflows the asymptotic ``z^2 = t - log(2 pi t)``, ``t = -2 log_p`` (``log Phi(z) ~ -z^2/2 - log(-z sqrt(2
+    pi))``), then ``newton`` Newton steps on ``log Phi`` (concave: after the first step the iterates rise
+    monotonically to the root; each step uses ``1 / (log Phi)' = Phi / phi = sqrt(pi / 2) erfcx(-z / sqrt 2)``)."""
+    t = -2.0 * log_p
+    deep = log_p < -700.0
+    z = jnp.where(deep, -jnp.sqrt(jnp.maximum(t - jnp.log(2.0 * math.pi * t), 1.0)),
+                  ndtri(jnp.exp(jnp.where(deep, -700.0, log_p))))
+    for _ in range(newton):
+        z = z - (_log_ndtr(z) - log_p) * (math.sqrt(0.5 * math.pi) * erfcx(-z * math.sqrt(0.5)))
+    return z
+
+
+def tail_truncated_normal(key, lower: float, upper: float, shape) -> jax.Array:
+    """Draws of ``z ~ N(0, 1)`` conditioned on ``lower < z < upper`` (Python floats, both on one side of 0), by
+    the inverse CDF in log space: mirrored (``z -> -z``) into the lower tail, where ``Phi`` keeps its relative
+    precision; ``u`` uniform in [0, 1), ``log p = log(Phi(lo) (1 - u) + Phi(hi) u)`` (``logaddexp``), ``z =
+    Phi^-1(p)`` from ``log p`` (:func:`_ndtri_log`). Accurate to a few ulps of ``log p``, i.e. ``z`` to about
+    ``|z| eps``, far out in the tail where ``erf`` has rounded to +-1. Traceable (jit, vmap)."""
+    if not (lower < upper and (upper <= 0.0 or lower >= 0.0)):
+        raise ValueError(f"expected lower < upper on one side of 0, got {lower!r}, {upper!r}")
+    flip = lower >= 0.0
+    lo, hi = (-upper, -lower) if flip else (lower, upper)
+    log_lo, log_hi = _log_ndtr(jnp.asarray(lo, float)), _log_ndtr(jnp.asarray(hi, float))
+    u = jax.random.uniform(key, shape, dtype=float)
+    z = _ndtri_log(jnp.logaddexp(log_lo + jnp.log1p(-u), log_hi + jnp.log(u)))
+    z = jnp.clip(z, np.nextafter(lo, np.inf), np.nextafter(hi, -np.inf))
+    return -z if flip else z
+
+
+def _truncated_normal_moments(lower: float, upper: float, nodes: int = 64) -> tuple:
+    """Mean and variance of ``z ~ N(0, 1)`` conditioned on ``lower < z < upper`` (Gauss-Legendre quadrature in
+    ``t = |z| - c``, ``c`` the bound nearest 0 (0 when the interval holds 0), where the density is ``exp(-c t -
+    t^2 / 2)``: no cancellation however far out; cut where it falls below ``e^-40`` of its peak, so the leftover
+    mass is below 1e-17 relative; the integrand's exponent spans at most 40 over the rule's interval, where 64 nodes
+    are exact to rounding). Variance from the centred second moment."""
+    x, w = np.polynomial.legendre.leggauss(nodes)
+    if lower < 0.0 < upper:
+        lo, hi = max(lower, -math.sqrt(80.0)), min(upper, math.sqrt(80.0))
+        z = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
+        g = w * np.exp(-0.5 * z * z)
+        mean = float(g @ z / g.sum())
+        return mean, float(g @ (z - mean) ** 2 / g.sum())
+    sign = 1.0 if lower >= 0.0 else -1.0
+    c, far = sorted((abs(lower), abs(upper)))
+    width = min(far - c, 80.0 / (c + math.sqrt(c * c + 80.0)))  # c t + t^2 / 2 = 40
+    t = 0.5 * width * (x + 1.0)
+    g = w * np.exp(-c * t - 0.5 * t * t)
+    m = float(g @ t / g.sum())
+    return sign * (c + m), float(g @ (t - m) ** 2 / g.sum())
+
+
 @dataclasses.dataclass(frozen=True)
 class TruncatedNormal(Dispersion):
     """``x = mean + sigma z``, ``z ~ N(0, 1)`` conditioned on ``lower_sigma < z < upper_sigma`` (bounds in sigmas).
 
-    Drawn by the inverse CDF (exact; the rejected tail mass is never piled on the bounds)."""
+    Drawn by the inverse CDF (exact; the rejected tail mass is never piled on the bounds):
+    ``jax.random.truncated_normal``, or :func:`tail_truncated_normal` where that would round (fewer than
+    :data:`ERF_STEPS_MIN` steps of ``erf`` between the bounds). One-sided bounds beyond
+    :data:`MAX_ONE_SIDED_SIGMA` are refused."""
 
     sigma: float = 0.0
     mean: float = 0.0
@@ -169,9 +260,28 @@ class TruncatedNormal(Dispersion):
         if _finite("lower_sigma", self.lower_sigma) >= _finite("upper_sigma", self.upper_sigma):
             _fail("upper_sigma", f"expected upper_sigma > lower_sigma, got lower_sigma = {self.lower_sigma!r}, "
                   f"upper_sigma = {self.upper_sigma!r}")
+        near = "lower_sigma" if self.lower_sigma >= 0.0 else "upper_sigma" if self.upper_sigma <= 0.0 else None
+        if near is not None and abs(getattr(self, near)) > MAX_ONE_SIDED_SIGMA:
+            _fail(near, f"both bounds on one side and {near} = {getattr(self, near)!r} is beyond "
+                  f"{MAX_ONE_SIDED_SIGMA:g} sigma, where float64 cannot resolve the truncated distribution's width "
+                  "(~1/|bound| sigma); disperse that value with a uniform or normal distribution instead")
+
+    @property
+    def tail(self) -> bool:
+        """Whether draws take :func:`tail_truncated_normal` (bounds far out on one side) rather than
+        ``jax.random.truncated_normal``."""
+        return erf_steps(self.lower_sigma, self.upper_sigma) < ERF_STEPS_MIN
+
+    def moments(self) -> tuple:
+        """Exact mean and variance of ``x`` [mode units]."""
+        m, v = _truncated_normal_moments(float(self.lower_sigma), float(self.upper_sigma))
+        return self.mean + self.sigma * m, self.sigma ** 2 * v
 
     def sample(self, key, shape):
-        z = jax.random.truncated_normal(key, self.lower_sigma, self.upper_sigma, shape, dtype=float)
+        if self.tail:
+            z = tail_truncated_normal(key, float(self.lower_sigma), float(self.upper_sigma), shape)
+        else:
+            z = jax.random.truncated_normal(key, self.lower_sigma, self.upper_sigma, shape, dtype=float)
         return self.mean + self.sigma * z
 
 

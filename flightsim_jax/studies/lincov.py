@@ -195,8 +195,6 @@ def lincov(spec: MissionSpec, paths: Sequence[str], input_cov, *, quantities: Se
 def _perturbation_moments(d):
     """Mean and variance of a single-path dispersion's perturbation ``x`` (its mode's units): the factor itself
     for a log-normal."""
-    from scipy import stats
-
     from .dispersions import Choice, LogNormal, Normal, TruncatedNormal, Uniform
 
     if isinstance(d, Normal):
@@ -204,8 +202,7 @@ def _perturbation_moments(d):
     if isinstance(d, Uniform):
         return 0.5 * (d.low + d.high), (d.high - d.low) ** 2 / 12.0
     if isinstance(d, TruncatedNormal):
-        z = stats.truncnorm(d.lower_sigma, d.upper_sigma)
-        return d.mean + d.sigma * z.mean(), d.sigma ** 2 * z.var()
+        return d.moments()  # quadrature in the distance from the near bound: exact far out in a tail
     if isinstance(d, LogNormal):
         return np.exp(d.mu + d.sigma ** 2 / 2), (np.exp(d.sigma ** 2) - 1.0) * np.exp(2 * d.mu + d.sigma ** 2)
     if isinstance(d, Choice):
