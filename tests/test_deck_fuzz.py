@@ -59,7 +59,6 @@ ACCEPTED = {
     ("dispersions", "removed"): "[[dispersions]] is optional (studies only; flightsim run ignores it)",
     ("dispersions[*].shared", "removed"): "optional: an array input then gets a draw per element",
     ("events[*].class", "removed"): "the class defaults to ordered_primary (the sequence stays valid)",
-    ("events[*].jettison", "removed"): "optional: no jettison",
     ("events[*].criteria[*].target", "negative"): "a target is any real (one already passed fires at once)",
     ("events[*].criteria[*].direction", "removed"): "optional: rising",
     ("events[*].criteria[*].scale", "removed"): "optional: 1",
@@ -188,6 +187,8 @@ def _expect_accepted(deck, path, kind):
     if kind != "removed" or path[:1] != ("events",) or len(path) != 5 or path[2] != "inputs":
         return None
     k, slot, key = path[1], path[3], path[4]
+    if slot == "mass" and key == "stage" and k > 0:
+        return None  # the stage index follows the jettisons: a later event's, removed, is refused (test_staging_rules.py)
     if key == "model":
         if _model_in_force(deck, k - 1, slot) == value:
             return "a model line removed where that model is in force already"
@@ -274,6 +275,11 @@ def _classify(deck, path, kind, message):
     return None
 
 
+FUZZ_COUNTS = (1792, 1628, 164)
+"""(variants tried, refused, accepted) for the bundled deck: pinned, so that a change of what input processing accepts
+shows here (a change of the deck changes them too, on purpose)."""
+
+
 def test_fuzzed_deck_fields(deck, nothing_compiles, shared_data_region):
     base = parse_deck(deck)
     build_mission(base)  # the bundled deck itself is valid
@@ -322,17 +328,19 @@ def test_fuzzed_deck_fields(deck, nothing_compiles, shared_data_region):
             fh.write("\n".join(failures))
     assert not failures, f"{len(failures)} of {counts['tried']} variants mishandled:\n" + "\n".join(failures)
     assert counts["tried"] == refused + accepted_n
+    assert (counts["tried"], refused, accepted_n) == FUZZ_COUNTS
     assert refused > 5 * accepted_n  # the allow-list stays small
 
 
 def _selection_missing(deck, path, msg):
     """A refusal after a model selection was removed names it (``... .mass.model not given``) or a quantity of
-    that slot."""
+    that slot; after a jettison's inputs were removed, the stage index the jettison needs (``... .mass.stage``)."""
     k = path[1]
     event = re.escape(f"events[{k}] ({deck['events'][k]['name']})")
     slot = path[3] if len(path) > 3 else r"\w+"
     return (re.search(event + rf"\.{slot}\.model is not given", msg) is not None
-            or (len(path) > 3 and f"unknown quantity '{slot}." in msg))
+            or (len(path) > 3 and f"unknown quantity '{slot}." in msg)
+            or (deck["events"][k].get("jettison", False) and re.match(event + r"\.mass\.stage: ", msg) is not None))
 
 
 def _dependent_ok(deck, path, msg, pattern):

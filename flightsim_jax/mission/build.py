@@ -357,8 +357,9 @@ def build_mission(spec: MissionSpec) -> Program:
 
     The seed's input processing, in order: the event sequence and its classes; the fields that need no model
     (initial conditions, criteria, jumps, solver and output settings); shared tables; each event's
-    model selections and parameters per slot; the data region (tables stacked over events with masks);
-    the initial state; the criteria; the state jumps; the solver settings and the output grid.
+    model selections and parameters per slot; the stage bookkeeping (jettisons against stage indices); the data
+    region (tables stacked over events with masks); the initial state; the criteria; the state jumps; the solver
+    settings and the output grid.
     """
     events = list(spec.events)
     structure = _event_sequence(events)
@@ -370,6 +371,7 @@ def build_mission(spec: MissionSpec) -> Program:
     launch_frame = _launch_frame(spec, events)
     selection = _model_selection(events, tables, launch_frame)
     _check_requirements(events, selection)
+    _check_staging(spec, events, selection)
     table, mask, from_event, models0 = _with_tracking(radar, len(events), *_data_region(events, selection))
     models0 = jax.tree.map(lambda v, c: jnp.where(c == 1, t0, v).astype(v.dtype), models0,
                            jax.tree.map(lambda c: c[0], from_event))
@@ -377,7 +379,7 @@ def build_mission(spec: MissionSpec) -> Program:
     sampled = _sampled_slots(spec, events, selection, table)
     layout, targets, scales = _criteria_layout(spec, events, names, models0, y0, selection.candidates, sampled,
                                                table_output_names(radar))
-    jettison, dmass, dv, dv_eci = _jumps(events, selection)
+    jettison, dmass, dv, dv_eci = _jumps(events)
     grid = _output_grid(spec, t0)
     return Program(layout, structure, models0, table, mask, from_event, targets, scales, jettison, dmass, dv, dv_eci,
                    y0, jnp.asarray(t0), jnp.asarray(float(spec.solver.t_max)), jnp.asarray(grid))
@@ -682,6 +684,83 @@ def _check_requirements(events, sel: _Selection):
                                  "acting attitude is the command and the gyros sense no rotation)")
 
 
+def _stage_bookkeeping(cls):
+    """Whether mass model ``cls`` counts its propellant by a stage index (``stage`` into ``dry_masses``, as
+    :class:`~flightsim_jax.vehicle.mass.StagedMass`), so that the index must follow the jettisons."""
+    return cls.has_stages and {"stage", "dry_masses"} <= set(_fields(cls))
+
+
+def _stage_index(params, cls):
+    """The stage index [-] in model parameters ``params`` (checked values), the field's default if not given."""
+    return int(np.asarray(params.get("stage", _default(_fields(cls)["stage"]))))
+
+
+def _check_staging(spec, events, sel: _Selection):
+    """Jettisons and the stage index of a staged mass model move together (refused at the event, naming the field).
+
+    The jump at t⁰ of event ``k`` runs ``jettison(m)`` of the mass model in force *before* the event's inputs: it
+    drops that model's burning stage ``s`` (dry mass and any propellant left) and leaves the stack above it. The
+    model then counts as propellant ``m - burnout_mass()``, which assumes every stage below its ``stage`` index is
+    gone. So while a staged model stays in force, the index after an event is ``s + 1`` at a jettison and ``s``
+    otherwise: without the jettison the dropped stage's dry mass would count as propellant of the next stage, with
+    a jettison but no new index the propellant would be negative by the dropped dry mass (a burnout criterion then
+    fires at once), and a skipped or lowered index miscounts whole stages. The last stage cannot be dropped while
+    the model stays in force (no stage would be left to burn); selecting another mass model at that event can.
+    The first event's jumps are not applied (the flight starts there), so it has no jettison; and without
+    ``initial.mass_kg`` the flight starts at the liftoff mass, every stage loaded, so on stage 0."""
+    mass = MODELS["mass"]
+    running = {}  # mass model name -> its parameters as they stand (the values given so far)
+    before = None  # the mass model in force before event k (after event k - 1)
+    for k, e in enumerate(events):
+        path = f"events[{k}] ({e.name})"
+        after = sel.selects[k].get("mass", before or DEFAULTS["mass"])
+        old = dict(running.get(after, {}))
+        for (slot, name), (params, _) in sel.given[k].items():
+            if slot == "mass":
+                running.setdefault(name, {}).update(params)
+        cls = mass[after]
+        if k == 0:
+            if e.jettison:
+                raise deck_error(f"{path}.jettison", "the first event has no jettison: the flight starts there and its "
+                                 "state jumps are not applied (nothing has flown to drop)")
+            s0 = _stage_index(running.get(after, {}), cls) if _stage_bookkeeping(cls) else 0
+            if s0 != 0 and "mass_kg" not in spec.initial:
+                raise deck_error(f"{path}.mass.stage", f"the flight starts on stage {s0}, but without initial.mass_kg "
+                                 f"it starts at the liftoff mass with every stage loaded (stages 0 ... {s0 - 1} "
+                                 "included, which would count as propellant): give initial.mass_kg, or start on "
+                                 "stage 0")
+            before = after
+            continue
+        if e.jettison and not mass[before].has_stages:
+            selected = f"; this event selects {after!r}, which takes over after the jump" if after != before else ""
+            raise deck_error(f"{path}.jettison", f"the mass model in force ({before!r}) has no stages to drop (the "
+                             f"jump runs the model in force before the event's inputs{selected}; models with stages: "
+                             f"{sorted(n for n, c in mass.items() if c.has_stages)})")
+        if after == before and _stage_bookkeeping(cls):
+            s_old, s_new = _stage_index(old, cls), _stage_index(running[after], cls)
+            n = int(np.shape(running[after]["dry_masses"])[0])
+            if e.jettison and s_new == s_old:
+                if s_old == n - 1:
+                    raise deck_error(f"{path}.jettison", f"stage {s_old} is the last stage (dry_masses has {n}): a "
+                                     "jettison would leave no stage to burn while the staged model stays in force "
+                                     "(select another mass model at this event to drop it)")
+                raise deck_error(f"{path}.mass.stage", f"{e.name} jettisons stage {s_old} (jettison = true) but the "
+                                 f"stage index stays {s_old}; expected stage = {s_old + 1} (the dropped stage's dry "
+                                 "mass would make the propellant negative)")
+            if e.jettison and s_new != s_old + 1:
+                raise deck_error(f"{path}.mass.stage", f"stage changes from {s_old} to {s_new} at {e.name}: a jettison "
+                                 f"drops one stage, the burning one; expected stage = {s_old + 1}")
+            if not e.jettison and s_new == s_old + 1:
+                raise deck_error(f"{path}.jettison", f"stage changes from {s_old} to {s_new} at {e.name} without a "
+                                 f"jettison; expected jettison = true (stage {s_old} would stay on board, its dry mass "
+                                 f"counted as propellant of stage {s_new})")
+            if not e.jettison and s_new != s_old:
+                raise deck_error(f"{path}.mass.stage", f"stage changes from {s_old} to {s_new} at {e.name} without a "
+                                 f"jettison; the stage index stays {s_old} here, or moves on by one (to "
+                                 f"{s_old + 1}) at a jettison")
+        before = after
+
+
 MAX_INTERVALS = 10_000_000
 """The most sample intervals a phase may hold (the static bound of the sampled-phase loop)."""
 
@@ -742,21 +821,15 @@ def _check_outputs(spec, available):
     return spec.output.quantities
 
 
-def _jumps(events, sel: _Selection):
-    """The state jumps of each event's t⁰: jettison (only where the mass model in force has stages),
-    delta_mass [kg], delta_v [m/s] and its frame."""
+def _jumps(events):
+    """The state jumps of each event's t⁰ (checked by :func:`_check_plain_fields` and :func:`_check_staging`):
+    jettison, delta_mass [kg], delta_v [m/s] and its frame."""
     n = len(events)
-    mass_model = DEFAULTS["mass"]
     jettison = np.zeros(n, bool)
     dmass = np.zeros(n)
     dv = np.zeros((n, 3))
     dv_eci = np.zeros(n, bool)
     for k, e in enumerate(events):
-        path = f"events[{k}] ({e.name})"
-        mass_model = sel.selects[k].get("mass", mass_model)
-        if e.jettison and not MODELS["mass"][mass_model].has_stages:
-            raise deck_error(f"{path}.jettison", f"the mass model in force ({mass_model!r}) has no stages to drop "
-                             f"(models with stages: {sorted(n for n, c in MODELS['mass'].items() if c.has_stages)})")
         jettison[k] = bool(e.jettison)
         dmass[k] = e.delta_mass
         dv[k] = np.asarray(e.delta_v, dtype=float)
