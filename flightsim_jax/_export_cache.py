@@ -22,13 +22,25 @@ equinox's runtime-error mode, and the arguments' structure with every array's sh
 value. Arguments whose structure names an object only by its address
 (``<function f at 0x...>``: a closure, a ``Partial`` of a function) have no stable key and are traced as usual, as is
 a program that cannot be exported (with a warning naming it).
+
+An entry is two files: ``<key>.stablehlo`` (``Exported.serialize()``) and ``<key>.out``, the program's output
+structure (the traced program returns its array leaves as a flat list) as JSON: ``None``, booleans, numbers and
+strings as themselves, ``{"list": [...]}``, ``{"tuple": [...]}``, ``{"dict": [[key, value], ...]}`` and
+``{"object": "module:qualname", "fields": [[name, value], ...]}`` for an instance of a dataclass (an equinox
+Module) defined in ``flightsim_jax``, which is rebuilt as pytree unflattening builds one (``object.__new__``, then
+its fields set): reading an entry calls no function named by the file, so a planted entry cannot run Python code,
+and an output this format cannot describe is not exported. An entry is used only where its files belong to this
+user and no other can write them (POSIX): the program file is still compiled and run as it is.
 """
 
+import dataclasses
 import functools
 import hashlib
+import importlib
+import json
 import os
-import pickle
 import re
+import stat
 import tempfile
 import warnings
 from importlib import metadata
@@ -95,16 +107,17 @@ def _export(fn, args, directory: Path, key: str):
         out = fn(*eqx.combine(jax.tree.unflatten(treedef, flat_leaves), static))
         out_dynamic, out_static = eqx.partition(out, eqx.is_array)
         out_leaves, out_treedef = jax.tree.flatten(out_dynamic)
-        # the output's structure, picklable: its static part, and its arrays' tree with integer leaves
+        # the output's structure: its static part, and its arrays' tree with integer leaves
         outputs["skeleton"] = (jax.tree.unflatten(out_treedef, list(range(len(out_leaves)))), out_static)
+        outputs["treedef"] = out_treedef
         return out_leaves
 
     specs = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=getattr(a, "weak_type", False)) for a in leaves]
     try:
         exported = jax.export.export(jax.jit(flat))(*specs)
         serialized = exported.serialize()
-        skeleton = pickle.dumps(outputs["skeleton"])
-    except Exception as err:  # noqa: BLE001 - a host callback, flatbuffers missing, an unpicklable output
+        skeleton = _skeleton_bytes(outputs["skeleton"], outputs["treedef"])
+    except Exception as err:  # noqa: BLE001 - a host callback, flatbuffers missing, an output JSON cannot describe
         warnings.warn(f"{key[:12]} ({fn.__name__}) is traced in every process: it cannot be exported ({err!r:.200})",
                       stacklevel=3)
         return _UNEXPORTABLE
@@ -121,13 +134,91 @@ def _load(directory: Path, key: str):
     """The entry of ``key`` from ``directory``, or None where there is none (or it cannot be read: it is then written
     again)."""
     program, skeleton = directory / f"{key}.stablehlo", directory / f"{key}.out"
-    if not (program.exists() and skeleton.exists()):
+    if not (program.exists() and skeleton.exists()) or not (_own(program) and _own(skeleton)):
         return None
     try:
+        out = _decode(json.loads(skeleton.read_bytes()))
         exported = jax.export.deserialize(bytearray(program.read_bytes()))
-        return jax.jit(exported.call), pickle.loads(skeleton.read_bytes())
-    except Exception:  # noqa: BLE001 - a damaged entry is replaced
+        return jax.jit(exported.call), out
+    except Exception:  # noqa: BLE001 - a damaged entry (or one this version cannot read) is replaced
         return None
+
+
+def _own(path: Path) -> bool:
+    """Whether ``path`` belongs to this user and no other can write it (always true without POSIX owners)."""
+    getuid = getattr(os, "getuid", None)
+    if getuid is None:
+        return True
+    st = path.stat()
+    return st.st_uid == getuid() and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+
+
+_PACKAGE = __name__.partition(".")[0]
+
+
+def _encode(x):
+    """``x`` (an output skeleton's node) as JSON data (the module docstring's format); TypeError for anything else."""
+    if x is None or type(x) in (bool, int, float, str):  # not a subclass (an enum): JSON would not keep its type
+        return x
+    if type(x) is list:
+        return {"list": [_encode(v) for v in x]}
+    if type(x) is tuple:
+        return {"tuple": [_encode(v) for v in x]}
+    if type(x) is dict:
+        return {"dict": [[_encode(k), _encode(v)] for k, v in x.items()]}
+    cls = type(x)
+    if dataclasses.is_dataclass(cls) and _class(f"{cls.__module__}:{cls.__qualname__}") is cls:
+        return {"object": f"{cls.__module__}:{cls.__qualname__}",
+                "fields": [[f.name, _encode(getattr(x, f.name))] for f in dataclasses.fields(cls)]}
+    raise TypeError(f"an output node of type {cls.__module__}.{cls.__qualname__}")
+
+
+def _class(name: str):
+    """The dataclass ``module:qualname`` of this package; ValueError for any other name."""
+    module, _, qualname = name.partition(":")
+    if module != _PACKAGE and not module.startswith(_PACKAGE + "."):
+        raise ValueError(f"{name}: not a class of {_PACKAGE}")
+    cls = importlib.import_module(module)
+    for part in qualname.split("."):
+        cls = getattr(cls, part)
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__ == module
+            and cls.__qualname__ == qualname):
+        raise ValueError(f"{name}: not a dataclass defined there")
+    return cls
+
+
+def _decode(x):
+    """The skeleton node that :func:`_encode` wrote as ``x``."""
+    if x is None or type(x) in (bool, int, float, str):
+        return x
+    if type(x) is not dict or len(x) != 1 and set(x) != {"object", "fields"}:
+        raise ValueError(f"not a skeleton node: {x!r:.80}")
+    if len(x) == 1:
+        ((tag, items),) = x.items()
+        if tag == "list":
+            return [_decode(v) for v in items]
+        if tag == "tuple":
+            return tuple(_decode(v) for v in items)
+        if tag == "dict":
+            return {_decode(k): _decode(v) for k, v in items}
+        raise ValueError(f"not a skeleton node: {tag!r:.80}")
+    cls = _class(x["object"])
+    fields = dict(x["fields"])
+    if set(fields) != {f.name for f in dataclasses.fields(cls)}:
+        raise ValueError(f"{x['object']}: other fields than the class's")
+    obj = object.__new__(cls)  # as unflattening builds one (equinox's Module, a registered dataclass)
+    for name, value in fields.items():
+        object.__setattr__(obj, name, _decode(value))
+    return obj
+
+
+def _skeleton_bytes(skeleton, treedef) -> bytes:
+    """The ``.out`` file of an output skeleton; TypeError where the format cannot describe it exactly."""
+    data = json.dumps(_encode(skeleton)).encode()
+    again = _decode(json.loads(data))
+    if jax.tree.structure(again[0]) != treedef or json.dumps(_encode(again)).encode() != data:
+        raise TypeError("the output structure does not survive its JSON form")
+    return data
 
 
 def _entry(name: str, fn, args, constants=None):

@@ -9,8 +9,14 @@ dispatched over the local devices (:class:`ChunkRunner`). The chunk is
 written as ``chunks/chunk-NNNNN.parquet`` (temporary file, then ``os.replace``: a chunk file exists whole or not
 at all), then ``manifest.json`` (deck hash, seed, N, B, versions, chunks done; written the same way). A rerun
 skips the chunks whose files exist, so a killed study resumes to exactly the dataset of an uninterrupted one; a
-directory of another deck, seed, N or B is refused. ``spec.pkl`` keeps the deck for :func:`rerun_sample` and
-the report.
+directory of another deck, seed, N or B is refused. ``deck.json`` keeps the deck for :func:`rerun_sample` and the
+Dask workers (:func:`load_spec`).
+
+A study directory is data that may come from elsewhere (a shared cluster filesystem, a colleague), so it holds
+nothing that runs code when read: JSON and Parquet. ``deck.json`` is the :class:`MissionSpec` flown (a deck file's
+or one built in Python; :func:`spec_to_json`): its SHA-256 is in the manifest (``deck_sha256``) and is checked
+before the file is parsed, and the deck parsed from it must have the manifest's ``deck_hash``. A directory without
+it (``format`` 1, which kept the deck as a pickle, ``spec.pkl``) is refused, never read.
 
 One row per sample (:func:`row_columns`): ``sample``, ``chunk``, ``status`` (``executive.trajectory.STATUS``),
 ``t_final`` [s]; every dispersed element (column = its deck path, ``[i]`` per array element; deck units); for
@@ -31,7 +37,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import pickle
 import platform
 import time
 from importlib import metadata
@@ -46,11 +51,13 @@ from .._export_cache import compiled_once
 from .._math.orbits import orbital_elements
 from ..executive.trajectory import SUMMARY, run_mission
 from ..mission.build import build_mission
-from ..mission.spec import MissionSpec
+from ..mission.spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 from .compilation_cache import cacheable, enable_compilation_cache
-from .dispersions import DispersionSet, draw, draw_keys, prepare, sample_program
+from .dispersions import DISTRIBUTIONS, DispersionSet, draw, draw_keys, prepare, sample_program
 
-FORMAT = 1
+FORMAT = 2
+"""The study directory's layout: 2 keeps the deck as ``deck.json`` (1: ``spec.pkl``, no longer read)."""
+DECK_FILE = "deck.json"
 END_OF_FLIGHT = """The end of flight, one definition for the Monte Carlo's ``final.*``, LinCov's ``final.*``
 (:func:`flightsim_jax.studies.lincov.mission_outputs`) and targeting's ``event = "end"``: the t⁺ state and
 summary of the last event that fired (``EventLog.last_slot()``). For a completed flight it is the state the
@@ -88,6 +95,73 @@ def _canonical(x):
 def deck_hash(spec: MissionSpec) -> str:
     """SHA-256 of the deck as parsed (every field, its dispersions included; numbers by ``repr``)."""
     return hashlib.sha256(json.dumps(_canonical(spec), sort_keys=True).encode()).hexdigest()
+
+
+_SPEC_CLASSES = {cls.__name__: cls for cls in (MissionSpec, EventSpec, CriterionSpec, SlotInput, OutputSpec,
+                                                SolverSpec, *DISTRIBUTIONS.values())}
+"""The classes a stored deck may hold, by name (``"__class__"`` in ``deck.json``)."""
+_RESERVED = ("__class__", "__tuple__", "__array__", "__scalar__")
+
+
+def _to_json(x, where):
+    if x is None or type(x) in (bool, int, float, str):
+        return x
+    if isinstance(x, np.generic) and x.dtype.kind in "biuf":  # a NumPy scalar stays one (deck_hash tells them apart)
+        return {"__scalar__": x.item(), "dtype": x.dtype.str}
+    if type(x) in _SPEC_CLASSES.values():
+        return {"__class__": type(x).__name__,
+                **{f.name: _to_json(getattr(x, f.name), f"{where}.{f.name}") for f in dataclasses.fields(x)}}
+    if isinstance(x, tuple):
+        return {"__tuple__": [_to_json(v, f"{where}[{i}]") for i, v in enumerate(x)]}
+    if isinstance(x, list):
+        return [_to_json(v, f"{where}[{i}]") for i, v in enumerate(x)]
+    if isinstance(x, dict) and all(type(k) is str and k not in _RESERVED for k in x):
+        return {k: _to_json(v, f"{where}.{k}") for k, v in x.items()}
+    if isinstance(x, (np.ndarray, jax.Array)) and np.asarray(x).dtype.kind in "biuf":
+        a = np.asarray(x)
+        return {"__array__": a.tolist(), "dtype": a.dtype.str}
+    raise InputError(f"{where}: a {type(x).__module__}.{type(x).__qualname__} cannot be kept in a study directory "
+                     "(deck.json holds numbers, strings, lists, tables, NumPy arrays and the deck's own classes)")
+
+
+def _from_json(x):
+    if x is None or type(x) in (bool, int, float, str):
+        return x
+    if type(x) is list:
+        return [_from_json(v) for v in x]
+    if type(x) is not dict:
+        raise ValueError(f"unexpected {x!r:.60}")
+    if "__class__" in x:
+        cls = _SPEC_CLASSES.get(x["__class__"])
+        if cls is None:
+            raise ValueError(f"unknown class {x['__class__']!r:.60}")
+        return cls(**{k: _from_json(v) for k, v in x.items() if k != "__class__"})
+    if "__tuple__" in x:
+        return tuple(_from_json(v) for v in x["__tuple__"])
+    if "__array__" in x or "__scalar__" in x:
+        dtype = np.dtype(x["dtype"]) if type(x["dtype"]) is str else None
+        if dtype is None or dtype.kind not in "biuf":
+            raise ValueError(f"unexpected array dtype {x['dtype']!r:.60}")
+        return np.asarray(x["__array__"], dtype=dtype) if "__array__" in x else dtype.type(x["__scalar__"])
+    return {k: _from_json(v) for k, v in x.items()}
+
+
+def spec_to_json(spec: MissionSpec) -> bytes:
+    """``spec`` as ``deck.json``: JSON of its dataclasses' fields (``"__class__"``: the class's name), lists and
+    string-keyed tables as themselves, tuples as ``{"__tuple__": [...]}``, NumPy arrays as ``{"__array__": nested
+    lists, "dtype": ...}`` and their scalars as ``{"__scalar__": value, "dtype": ...}`` (bool, integer and float
+    dtypes); :class:`InputError` for anything else. Read back by :func:`spec_from_json`, to a spec of the same
+    :func:`deck_hash`."""
+    return json.dumps(_to_json(spec, "deck"), indent=1).encode()
+
+
+def spec_from_json(data: bytes) -> MissionSpec:
+    """The spec that :func:`spec_to_json` wrote as ``data``; only the deck's own classes are built (by their
+    constructors, which check their fields): ValueError (TypeError, InputError) for anything else."""
+    spec = _from_json(json.loads(data))
+    if type(spec) is not MissionSpec:
+        raise ValueError("not a mission")
+    return spec
 
 
 def library_digest() -> str:
@@ -304,11 +378,38 @@ def read_manifest(directory) -> dict:
     return json.loads(p.read_text())
 
 
+def _check_format(directory: Path, manifest: dict):
+    """StudyError unless the directory keeps its deck as this version does (``deck.json``; module docstring)."""
+    fmt = manifest.get("format")
+    if fmt == FORMAT:
+        if not (directory / DECK_FILE).exists():
+            raise StudyError(f"{directory}: no {DECK_FILE} (the study's deck): not a complete study directory")
+        return
+    if type(fmt) is int and fmt > FORMAT:
+        raise StudyError(f"{directory}: written by a newer version of flightsim_jax (study format {fmt}, this "
+                         f"version reads {FORMAT}): read it with that version")
+    pickled = " (its deck is a pickle, spec.pkl, which is not read: loading it could run code)" if (
+        directory / "spec.pkl").exists() else ""
+    raise StudyError(f"{directory}: written by an older version of flightsim_jax (study format {fmt}, this version "
+                     f"reads {FORMAT}){pickled}; re-run the study into another --out directory")
+
+
 def load_spec(directory) -> MissionSpec:
-    """The deck a study directory was run with (checked against the manifest's hash)."""
-    spec = pickle.loads((Path(directory) / "spec.pkl").read_bytes())
-    if deck_hash(spec) != read_manifest(directory)["deck_hash"]:
-        raise StudyError(f"{directory}: spec.pkl does not match the manifest's deck hash")
+    """The deck a study directory was run with: ``deck.json``, its bytes checked against the manifest's
+    ``deck_sha256`` before they are parsed, the deck parsed checked against its ``deck_hash``."""
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    _check_format(directory, manifest)
+    data = (directory / DECK_FILE).read_bytes()
+    if hashlib.sha256(data).hexdigest() != manifest.get("deck_sha256"):
+        raise StudyError(f"{directory}: {DECK_FILE} does not match the manifest's deck_sha256 (edited or damaged): "
+                         "not read")
+    try:
+        spec = spec_from_json(data)
+    except (ValueError, TypeError, KeyError, RecursionError, InputError) as err:
+        raise StudyError(f"{directory}: {DECK_FILE}: not a deck this version reads ({err})") from None
+    if deck_hash(spec) != manifest["deck_hash"]:
+        raise StudyError(f"{directory}: {DECK_FILE} does not match the manifest's deck hash")
     return spec
 
 
@@ -318,6 +419,7 @@ def _open(directory: Path, spec, seed, samples, chunk, lanes, n_devices, runner_
     mpath = directory / "manifest.json"
     if mpath.exists():
         have = json.loads(mpath.read_text())
+        _check_format(directory, have)
         if have.get("deck_hash") != want["deck_hash"]:
             raise StudyError(f"{directory} holds a study of another deck ({have.get('deck_name')!r}, hash "
                              f"{str(have.get('deck_hash'))[:12]}…; this deck {spec.name!r} has hash "
@@ -333,9 +435,13 @@ def _open(directory: Path, spec, seed, samples, chunk, lanes, n_devices, runner_
         return have
     if directory.exists() and any(directory.iterdir()):
         raise StudyError(f"{directory} exists and is not a study directory: choose another --out directory")
+    deck = spec_to_json(spec)
+    if deck_hash(spec_from_json(deck)) != want["deck_hash"]:
+        raise InputError(f"deck {spec.name!r}: its JSON form ({DECK_FILE}) does not give back the same deck")
     (directory / "chunks").mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(directory / "spec.pkl", pickle.dumps(spec))
-    manifest = dict(format=FORMAT, deck_name=spec.name, **want, n_chunks=-(-samples // chunk),
+    _atomic_write_bytes(directory / DECK_FILE, deck)
+    manifest = dict(format=FORMAT, deck_name=spec.name, **want, deck_sha256=hashlib.sha256(deck).hexdigest(),
+                    n_chunks=-(-samples // chunk),
                     devices=n_devices, dispersed=runner_columns, versions=versions(), library_digest=library_digest(),
                     created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), chunks_done=[])
     _atomic_write_bytes(mpath, json.dumps(manifest, indent=1).encode())
