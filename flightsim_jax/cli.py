@@ -1,5 +1,6 @@
-"""Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK``, ``flightsim checkcases``,
-``flightsim montecarlo DECK --samples N [--chunk B] [--seed S] [--out DIR]``, ``flightsim montecarlo report DIR``,
+"""Command line: ``flightsim run [DECK] [--out DIR]``, ``flightsim validate DECK [--resolve]``,
+``flightsim checkcases``, ``flightsim montecarlo DECK --samples N [--chunk B] [--seed S] [--out DIR]``,
+``flightsim montecarlo report DIR``,
 ``flightsim montecarlo rerun DIR --sample I``,
 ``flightsim lincov DECK [--of OUTPUT ...] [--out DIR]``,
 ``flightsim target DECK [--out DIR]``, ``flightsim optimize DECK [--out DIR]``,
@@ -37,10 +38,70 @@ def _load(deck):
 
 
 def cmd_validate(args) -> int:
+    """Check a deck as ``run`` and every study command would, without compiling anything: the mission itself
+    (``build_mission``, which checks ``[[tracking.stations]]`` too), then the sections only the studies read
+    (:func:`check_study_sections`)."""
     spec, program = _load(args.deck)
+    sections = check_study_sections(spec, program, resolve=args.resolve)
     print(f"{args.deck}: valid — mission {spec.name!r}, {len(spec.events)} events, "
           f"{len(program.layout.criterion_event)} criteria, switched slots: {list(program.layout.switched_slots)}")
+    for line in sections:
+        print(f"  {line}")
     return 0
+
+
+def check_study_sections(spec, program, *, resolve=False) -> list:
+    """Check the sections of a parsed deck that only the study commands read, with the parsers and checks those
+    commands use, so that ``validate`` and the studies share one definition of a valid deck: ``[[dispersions]]``
+    (``montecarlo``, ``lincov``), ``[targeting]`` (``target``), ``[optimization]`` (``optimize``). ``program`` is
+    ``build_mission(spec)``. Raises :class:`InputError` naming the deck field; returns one line per section found.
+
+    Without ``resolve`` nothing is built again: every dispersed or varied path must name a numeric value the deck
+    gives (:func:`~flightsim_jax.studies.paths.deck_value`, the studies' first check of a path), and every other
+    check the studies make of these sections, but resolving the paths, is made here. What only resolving shows (a
+    path that feeds an integer field, feeds nothing, or feeds the program nonlinearly) needs the studies' own
+    preparation, which rebuilds the mission once per dispersed element (~0.3 s each for the bundled deck):
+    ``resolve`` runs it."""
+    from .studies import dispersions as ds, optimization as op, targeting as tg
+
+    lines = []
+    if spec.dispersions:
+        if resolve:
+            ds.prepare(spec)
+        else:
+            ds.check(spec)
+        lines.append(f"dispersions: {len(spec.dispersions)} ({_how(resolve)})")
+    names = program.layout.event_names
+    if spec.targeting is not None:
+        problem = tg.problem_from_deck(spec.targeting)
+        if resolve:
+            tg.prepare(spec, problem)
+        else:
+            tg.check_varies(spec, problem.vary, "targeting")
+            for i, a in enumerate(problem.achieve):
+                tg.quantity_layout(f"targeting.achieve[{i}]", a.quantity, a.event, a.side, names)
+        lines.append(f"targeting: {len(problem.vary)} varies, {len(problem.achieve)} achieves ({_how(resolve)})")
+    if spec.optimization is not None:
+        problem = op.problem_from_deck(spec.optimization)
+        if resolve:
+            op.prepare(spec, problem)
+        else:
+            tg.check_varies(spec, problem.vary, "optimization")
+            for i, t in enumerate(problem.objective.terms):
+                tg.quantity_layout(f"optimization.objective.terms[{i}]", t.quantity, t.event, t.side, names)
+            for i, c in enumerate(problem.constraints):
+                op._check_constraint(f"optimization.constraint[{i}]", c)
+                tg.quantity_layout(f"optimization.constraint[{i}]", c.quantity, c.event, c.side, names)
+        lines.append(f"optimization: {len(problem.vary)} varies, {len(problem.constraints)} constraints "
+                     f"({_how(resolve)})")
+    if spec.tracking:
+        lines.append(f"tracking: {len(spec.tracking)} stations (built into the mission)")
+    return lines
+
+
+def _how(resolve):
+    return ("paths resolved through input processing" if resolve else
+            "paths checked against the deck's values; --resolve also probes them through input processing")
 
 
 def cmd_run(args) -> int:
@@ -337,6 +398,8 @@ def main(argv=None) -> int:
     run.set_defaults(func=cmd_run)
     val = sub.add_parser("validate", help="check a deck without running it")
     val.add_argument("deck", help="TOML mission deck")
+    val.add_argument("--resolve", action="store_true", help="also resolve the study paths ([[dispersions]], "
+                     "[targeting], [optimization]) as the study commands do: a build per dispersed element, slower")
     val.set_defaults(func=cmd_validate)
     chk = sub.add_parser("checkcases", help="run the NASA check cases and print the comparison table")
     chk.set_defaults(func=cmd_checkcases)

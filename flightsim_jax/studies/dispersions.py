@@ -531,12 +531,14 @@ def _check_profile_path(spec, where, path):
                          "uniform, ...) or as a whole (shared = true)")
 
 
-def prepare(spec, dispersions=None, program=None) -> DispersionSet:
-    """Bind ``dispersions`` (default: the deck's ``spec.dispersions``) to ``spec``: resolve every path (the resolver
-    refuses unknown, static or integer fields, naming the path), check shapes, compute sampling factors. All before
-    any compile. Raises :class:`InputError` naming ``dispersions[i]``."""
+def check(spec, dispersions=None) -> tuple:
+    """Check ``dispersions`` (default: the deck's ``spec.dispersions``) against the deck without building anything:
+    each a dispersion object, no path dispersed twice, a Gauss-Markov profile over a 1-D table's values, every path
+    a numeric value the deck gives, a multivariate normal's sigmas one per element. Raises :class:`InputError`
+    naming ``dispersions[i]``; returns the dispersions and their paths' deck values. What only resolving the paths
+    shows (a path feeding an integer field, or nothing) is :func:`prepare`'s. ``flightsim validate`` runs this."""
     dispersions = tuple(spec.dispersions if dispersions is None else dispersions)
-    paths, slices, seen = [], [], {}
+    seen = {}
     for i, d in enumerate(dispersions):
         if not isinstance(d, (Dispersion, MultivariateNormal)):
             raise deck_error(f"dispersions[{i}]", f"expected a dispersion object, got {d!r}")
@@ -544,37 +546,53 @@ def prepare(spec, dispersions=None, program=None) -> DispersionSet:
             if p in seen:
                 raise deck_error(f"dispersions[{i}].path", f"{p!r} is already dispersed by dispersions[{seen[p]}]")
             seen[p] = i
-        slices.append((len(paths), len(paths) + len(d.paths)))
-        paths += d.paths
     for i, d in enumerate(dispersions):
         if isinstance(d, GaussMarkovProfile):
             _check_profile_path(spec, f"dispersions[{i}].path", d.path)
+    values = []
+    for i, d in enumerate(dispersions):
+        try:
+            values.append([np.asarray(deck_value(spec, p), dtype=float) for p in d.paths])
+        except InputError as e:
+            raise InputError(f"dispersions[{i}].path: {e}", field=e.field, problem=e.problem) from None
+        size = sum(v.size for v in values[-1])
+        if isinstance(d, MultivariateNormal) and size != len(d.sigmas):
+            raise deck_error(f"dispersions[{i}].sigmas", f"expected {size} sigmas (the elements of {list(d.paths)}), "
+                             f"got {len(d.sigmas)}")
+        if isinstance(d, GaussMarkovProfile) and values[-1][0].ndim != 1:
+            raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table of one value per "
+                             f"breakpoint; {d.path} has shape {values[-1][0].shape}")
+        if path_hash(d.paths) == TRAJECTORY_KEY:  # a 1 in 2^32 collision with the trajectory key's branch
+            raise deck_error(f"dispersions[{i}].path", f"{list(d.paths)} hash to the trajectory key's branch; "
+                             "rename or reorder the paths")
+    return dispersions, values
+
+
+def prepare(spec, dispersions=None, program=None) -> DispersionSet:
+    """Bind ``dispersions`` (default: the deck's ``spec.dispersions``) to ``spec``: check them (:func:`check`),
+    resolve every path (the resolver refuses unknown, static or integer fields, naming the path), compute sampling
+    factors. All before any compile. Raises :class:`InputError` naming ``dispersions[i]``."""
+    dispersions, _ = check(spec, dispersions)
+    paths, slices, owner_of = [], [], {}
+    for i, d in enumerate(dispersions):
+        slices.append((len(paths), len(paths) + len(d.paths)))
+        paths += d.paths
+        owner_of.update((p, i) for p in d.paths)
     try:
         resolution = resolve(spec, paths, program)
     except InputError as e:
-        owner = next((i for p, i in seen.items() if e.field and str(e.field).startswith(p)), None)
+        owner = next((i for p, i in owner_of.items() if e.field and str(e.field).startswith(p)), None)
         raise InputError(f"dispersions[{owner}].path: {e}" if owner is not None else str(e),
                          field=e.field, problem=e.problem) from None
     nominal = tuple(np.asarray(v, dtype=float) for v in resolution.nominal)
     extra = []
-    for i, (d, (a, b)) in enumerate(zip(dispersions, slices)):
-        sizes = [int(np.size(v)) for v in nominal[a:b]]
+    for d in dispersions:
         if isinstance(d, MultivariateNormal):
-            if sum(sizes) != len(d.sigmas):
-                raise deck_error(f"dispersions[{i}].sigmas", f"expected {sum(sizes)} sigmas (the elements of "
-                                 f"{list(d.paths)}), got {len(d.sigmas)}")
             extra.append(d.factor())
         elif isinstance(d, GaussMarkovProfile):
-            if nominal[a].ndim != 1:
-                raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table of one value "
-                                 f"per breakpoint; {d.path} has shape {nominal[a].shape}")
             extra.append(d.factor(deck_value(spec, f"tables.{d.path.split('.')[1]}.breakpoints")))
         else:
             extra.append(np.zeros(0))
-    for i, d in enumerate(dispersions):
-        if path_hash(d.paths) == TRAJECTORY_KEY:  # a 1 in 2^32 collision with the trajectory key's branch
-            raise deck_error(f"dispersions[{i}].path", f"{list(d.paths)} hash to the trajectory key's branch; "
-                             "rename or reorder the paths")
     return DispersionSet(dispersions, tuple(paths), tuple(slices), tuple(path_hash(d.paths) for d in dispersions),
                          nominal, tuple(extra), resolution)
 

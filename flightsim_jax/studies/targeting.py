@@ -259,16 +259,41 @@ def build_program(spec, program=None):
     return spec, program
 
 
-def resolve_varies(spec, varies, program, section="targeting"):
-    """Check ``varies`` (:class:`Vary`) against the mission and resolve their paths: ``(resolution, start, scale,
-    lower, upper)``, the bounds scaled (``x = (value - start) / scale``; -inf/inf where none). InputError naming
-    ``{section}.vary[i]``; no compile. Shared by targeting and optimisation."""
+def check_varies(spec, varies, section="targeting"):
+    """Check ``varies`` (:class:`Vary`) against the deck without building anything: at least one, no path varied
+    twice, each path one number the deck gives (a vary starts at it), a positive scale, bounds around the start.
+    InputError naming ``{section}.vary[i]``; returns the starts (deck units). What only resolving the paths shows
+    (an integer field, a path that feeds nothing) is :func:`resolve_varies`'s."""
     if not varies:
         raise deck_error(f"{section}.vary", "missing (at least one vary)")
     paths = [v.path for v in varies]
     for i, p in enumerate(paths):
         if paths.index(p) != i:
             raise deck_error(f"{section}.vary[{i}].path", f"{p!r} is varied twice")
+    start = np.zeros(len(varies))
+    for i, v in enumerate(varies):
+        try:
+            value = deck_value(spec, v.path)
+        except InputError as err:
+            raise InputError(f"{section}.vary[{i}].path: {err}", field=err.field, problem=err.problem) from None
+        if value.size != 1:
+            raise deck_error(f"{section}.vary[{i}].path", f"{v.path} is an array of {value.size} values; a vary is one "
+                             f"number (name one element, e.g. {v.path}[0])")
+        start[i] = float(value.reshape(-1)[0])
+        if v.scale <= 0 or not np.isfinite(v.scale):
+            raise deck_error(f"{section}.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
+        if (v.lower is not None and v.lower > start[i]) or (v.upper is not None and v.upper < start[i]):
+            raise deck_error(f"{section}.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
+                             f"{float(start[i])!r} of {v.path}")
+    return start
+
+
+def resolve_varies(spec, varies, program, section="targeting"):
+    """Check ``varies`` (:func:`check_varies`) and resolve their paths against the mission: ``(resolution, start,
+    scale, lower, upper)``, the bounds scaled (``x = (value - start) / scale``; -inf/inf where none). InputError
+    naming ``{section}.vary[i]``; no compile. Shared by targeting and optimisation."""
+    check_varies(spec, varies, section)
+    paths = [v.path for v in varies]
     try:
         resolution = resolve(spec, paths, program)
     except InputError as err:
@@ -276,18 +301,8 @@ def resolve_varies(spec, varies, program, section="targeting"):
         raise InputError(f"{section}.vary[{i}].path: {err}" if i is not None else str(err)) from None
     start = np.array([float(np.asarray(n)) for n in resolution.nominal])
     scale = np.array([v.scale for v in varies], dtype=float)
-    lower = np.full(len(paths), -np.inf)
-    upper = np.full(len(paths), np.inf)
-    for i, v in enumerate(varies):
-        if v.scale <= 0 or not np.isfinite(v.scale):
-            raise deck_error(f"{section}.vary[{i}].scale", f"expected a number > 0, got {v.scale!r}")
-        if v.lower is not None:
-            lower[i] = (v.lower - start[i]) / scale[i]
-        if v.upper is not None:
-            upper[i] = (v.upper - start[i]) / scale[i]
-        if not (lower[i] <= 0.0 <= upper[i]):
-            raise deck_error(f"{section}.vary[{i}]", f"the bounds [{v.lower}, {v.upper}] exclude the deck's value "
-                             f"{float(start[i])!r} of {v.path}")
+    lower = np.array([-np.inf if v.lower is None else (v.lower - s) / c for v, s, c in zip(varies, start, scale)])
+    upper = np.array([np.inf if v.upper is None else (v.upper - s) / c for v, s, c in zip(varies, start, scale)])
     return resolution, start, scale, lower, upper
 
 
