@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .statistics import _frame, default_columns, ellipse
+from .statistics import DegenerateCovariance, _frame, default_columns, ellipse
 
 ELLIPSES = (("3-sigma (98.89 %)", dict(sigma=3.0)), ("99.73 %", dict(probability=0.9973)))
 
@@ -43,7 +43,13 @@ def _ellipse_axes(ax, x, y, scale=1.0):
 
     ax.plot(np.asarray(x) * scale, np.asarray(y) * scale, ".", ms=2, alpha=0.5, label=f"{len(x)} samples")
     for (label, kw), style in zip(ELLIPSES, ("-", "--")):
-        e = ellipse(x, y, **kw)
+        try:
+            e = ellipse(x, y, names=(getattr(x, "name", None) or "x", getattr(y, "name", None) or "y"), **kw)
+        except DegenerateCovariance as d:  # singular covariance (a constant or a fully correlated pair): no ellipse
+            import textwrap
+
+            ax.text(0.02, 0.98, textwrap.fill(str(d), 80), transform=ax.transAxes, va="top", fontsize=6)
+            break
         ax.add_patch(Ellipse(e["center"] * scale, 2 * e["semi_axes"][0] * scale, 2 * e["semi_axes"][1] * scale,
                              angle=math.degrees(e["angle"]), fill=False, ls=style, lw=1.2,
                              label=f"{label}: holds {100 * e['inside']:.2f} %"))

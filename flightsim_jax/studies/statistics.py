@@ -97,26 +97,96 @@ def describe(data, columns: Sequence[str] | None = None, *, confidence: float = 
     return pd.DataFrame.from_dict(out, orient="index")
 
 
-def ellipse(x, y, *, probability: float | None = None, sigma: float | None = None) -> dict:
+class DegenerateCovariance(ValueError):
+    """The samples of :func:`ellipse` span fewer than two dimensions, so no 2-D ellipse exists.
+
+    ``kind``: ``"few"`` (fewer than 3 finite samples), ``"point"`` (both coordinates constant), ``"constant"``
+    (one coordinate constant: ``constant`` names it, 0 for x, 1 for y) or ``"line"`` (the two fully correlated:
+    the samples lie on ``y = center[1] + slope (x - center[0])`` to rounding). ``center`` (2,) and ``std`` (2,)
+    (ddof 1) are the samples' mean and standard deviations, ``rho`` their correlation (NaN unless ``"line"``),
+    ``tolerance`` the bound on ``1 - |rho|`` below which they count as fully correlated (:func:`rank_tolerance`),
+    ``slope_tolerance`` the rounding bound on ``slope`` (``tolerance`` plus ``2 eps (max|x| / std_x + max|y| /
+    std_y)``: the samples' own rounding, relative ``eps`` of each value, moves the slope in first order), ``n``
+    the number of finite samples."""
+
+    def __init__(self, message, *, kind, n, center, std, rho=math.nan, slope=math.nan, constant=None,
+                 tolerance=math.nan, slope_tolerance=math.nan):
+        super().__init__(message)
+        self.kind, self.n, self.center, self.std = kind, n, center, std
+        self.rho, self.slope, self.constant, self.tolerance = rho, slope, constant, tolerance
+        self.slope_tolerance = slope_tolerance
+
+
+def rank_tolerance(n: int) -> float:
+    """Largest ``1 - |rho|`` of ``n`` samples that is numerically zero: ``4 (n + 2) eps`` (float64 ``eps``).
+
+    Error model: the covariance's entries are sums of ``n`` products, each with rounding error at most
+    ``gamma_n ~ n eps`` relative to ``sum |dx dy|`` (recursive summation; Higham, *Accuracy and Stability of
+    Numerical Algorithms*, 2nd ed., eq. 3.5), so the computed ``rho = c_xy / sqrt(c_xx c_yy)`` is off by at most
+    ``~(2 n + 3) eps``; a margin of 2 covers the second-order terms. Rounding of the samples themselves (relative
+    ``eps`` of each value) moves ``1 - |rho|`` at ``|rho| = 1`` only in second order (``|rho|`` is at its maximum
+    there): by about ``(eps max|x| / std_x)^2``, below this while each standard deviation exceeds ``sqrt(eps / n)``
+    (~1e-8) of its coordinate's largest magnitude."""
+    return 4.0 * (n + 2) * np.finfo(float).eps
+
+
+def ellipse(x, y, *, probability: float | None = None, sigma: float | None = None,
+            names: tuple = ("x", "y")) -> dict:
     """The dispersion ellipse of samples ``(x, y)`` holding ``probability`` of a 2-D Gaussian with their mean and
     covariance, or the ``sigma`` ellipse (Mahalanobis radius ``sigma``; its probability ``1 - exp(-sigma^2/2)``).
 
     Returns ``center`` (2,), ``semi_axes`` (major, minor) [units of x, y], ``angle`` [rad] of the major axis from
-    the x axis, ``k`` (the Mahalanobis radius), ``probability``, ``covariance`` (2, 2) and ``inside``: the fraction
-    of the samples inside the ellipse."""
+    the x axis (in (-pi/2, pi/2]), ``k`` (the Mahalanobis radius), ``probability``, ``covariance`` (2, 2) and
+    ``inside``: the fraction of the samples inside the ellipse. Non-finite pairs are left out.
+
+    Raises :class:`DegenerateCovariance` (a ``ValueError``) when the covariance is singular: fewer than 3 finite
+    samples, a constant coordinate (all values equal), or ``1 - |rho| <= rank_tolerance(n)`` (the samples on a
+    line to rounding, e.g. ``x + y`` constant); its message names the coordinates by ``names``. The eigenvalues
+    are those of the 2 x 2 closed form (the minor one as ``det / major``, with ``det = c_xx c_yy (1 - rho^2)``),
+    accurate relative to each axis even when the axes differ by many orders of magnitude."""
     if (probability is None) == (sigma is None):
         raise ValueError("give probability or sigma")
     xy = np.stack([np.asarray(x, float), np.asarray(y, float)], axis=1)
     xy = xy[np.all(np.isfinite(xy), axis=1)]
     k = float(sigma) if sigma is not None else math.sqrt(stats.chi2.ppf(probability, 2))
     p = float(stats.chi2.cdf(k * k, 2))
+    n = xy.shape[0]
+    nx, ny = names
+    if n < 3:
+        raise DegenerateCovariance(f"{n} finite ({nx}, {ny}) samples: a 2-D covariance needs at least 3",
+                                   kind="few", n=n, center=xy.mean(axis=0) if n else np.full(2, np.nan),
+                                   std=xy.std(axis=0, ddof=1) if n > 1 else np.full(2, np.nan))
     center = xy.mean(axis=0)
+    constant = np.ptp(xy, axis=0) == 0
     cov = np.cov(xy.T)
-    w, v = np.linalg.eigh(cov)
-    d = xy - center
-    m2 = np.einsum("ij,jk,ik->i", d, np.linalg.inv(cov), d)
-    return dict(center=center, semi_axes=(k * math.sqrt(w[1]), k * math.sqrt(w[0])),
-                angle=math.atan2(v[1, 1], v[0, 1]), k=k, probability=p, covariance=cov,
+    std = np.sqrt(np.diag(cov))
+    std[constant] = 0.0
+    if constant.all():
+        raise DegenerateCovariance(f"{nx} and {ny} are both constant ({center[0]:.6g}, {center[1]:.6g}) over the "
+                                   f"{n} samples: no 2-D ellipse", kind="point", n=n, center=center, std=std)
+    if constant.any():
+        i = int(np.argmax(constant))
+        raise DegenerateCovariance(f"{names[i]} is constant ({center[i]:.6g}) over the {n} samples: no 2-D "
+                                   f"ellipse ({names[1 - i]}: std {std[1 - i]:.6g})", kind="constant", n=n,
+                                   center=center, std=std, constant=i)
+    cxx, cyy, cxy = cov[0, 0], cov[1, 1], cov[0, 1]
+    rho = float(np.clip(cxy / (std[0] * std[1]), -1.0, 1.0))
+    tol = rank_tolerance(n)
+    if 1.0 - abs(rho) <= tol:
+        slope = float(cxy / cxx)
+        slope_tol = tol + 2.0 * np.finfo(float).eps * float(np.sum(np.max(np.abs(xy), axis=0) / std))
+        raise DegenerateCovariance(
+            f"{nx} and {ny} are fully correlated (rho = {rho:+.15f}, within {tol:.1e} of {math.copysign(1, rho):+.0f}"
+            f"): the {n} samples lie on the line {ny} = {center[1]:.6g} {'-' if slope < 0 else '+'} {abs(slope):.6g} "
+            f"({nx} - {center[0]:.6g}); no 2-D ellipse", kind="line", n=n, center=center, std=std, rho=rho,
+            slope=slope, tolerance=tol, slope_tolerance=slope_tol)
+    half_trace, half_diff = 0.5 * (cxx + cyy), 0.5 * (cxx - cyy)
+    major = half_trace + math.hypot(half_diff, cxy)
+    minor = cxx * cyy * (1.0 - abs(rho)) * (1.0 + abs(rho)) / major
+    u, v = (xy - center).T / std[:, None]
+    m2 = (u * u - 2.0 * rho * u * v + v * v) / ((1.0 - abs(rho)) * (1.0 + abs(rho)))
+    return dict(center=center, semi_axes=(k * math.sqrt(major), k * math.sqrt(minor)),
+                angle=0.5 * math.atan2(2.0 * cxy, cxx - cyy), k=k, probability=p, covariance=cov,
                 inside=float(np.mean(m2 <= k * k)))
 
 
@@ -166,16 +236,33 @@ def report(directory, columns: Sequence[str] | None = None) -> str:
         df = _frame(directory)
         ok = df[df["status"] == 0]
         for c in apo[-1:]:
-            peri = c.replace("apoapsis", "periapsis")
-            for label, kw in (("3-sigma (98.89 %)", dict(sigma=3.0)), ("99.73 %", dict(probability=0.9973))):
-                e = ellipse(ok[c], ok[peri], **kw)
-                lines.append(f"{c.split('.')[0]} t+ apoapsis/periapsis altitude {label} ellipse: center "
-                             f"({e['center'][0]:.1f}, {e['center'][1]:.1f}) m, semi-axes {e['semi_axes'][0]:.1f} x "
-                             f"{e['semi_axes'][1]:.1f} m at {math.degrees(e['angle']):.1f} deg, holds "
-                             f"{100 * e['inside']:.2f} % of the samples")
+            lines += apsides_ellipse_lines(c.split(".")[0], ok[c], ok[c.replace("apoapsis", "periapsis")])
     lines.append(f"samples needed with zero failures for 99.73 % success at 90 % confidence: "
                  f"{samples_for_reliability(0.9973, 0.90)}")
     return "\n".join(lines)
+
+
+def apsides_ellipse_lines(event: str, apoapsis, periapsis) -> list:
+    """The report's lines on the t⁺ apsis altitudes [m] of ``event``: its 3-sigma and 99.73 % ellipses, or one
+    line saying why there is none (:class:`DegenerateCovariance`), e.g. apoapsis + periapsis constant when the
+    event fired on the semi-major axis."""
+    try:
+        found = [(label, ellipse(apoapsis, periapsis, names=("apoapsis", "periapsis"), **kw))
+                 for label, kw in (("3-sigma (98.89 %)", dict(sigma=3.0)), ("99.73 %", dict(probability=0.9973)))]
+    except DegenerateCovariance as d:
+        head = f"{event} t+ apoapsis/periapsis altitude: "
+        pair = np.stack([np.asarray(apoapsis, float), np.asarray(periapsis, float)])
+        total = pair[:, np.all(np.isfinite(pair), axis=0)].sum(axis=0)
+        if d.kind == "line" and d.rho < 0 and np.std(total, ddof=1) <= math.sqrt(2.0 * d.tolerance) * d.std[0]:
+            # the sum as constant as the line is thin (its width ~ sqrt(2 (1 - |rho|)) of the spread along it)
+            return [head + f"apoapsis and periapsis are fully correlated here (apoapsis + periapsis = "
+                    f"{total.mean():.1f} m, std {np.std(total, ddof=1):.2g} m, i.e. a = const): no 2-D ellipse; "
+                    f"{d.n} samples along the line, apoapsis std {d.std[0]:.1f} m"]
+        return [head + str(d)]
+    return [f"{event} t+ apoapsis/periapsis altitude {label} ellipse: center ({e['center'][0]:.1f}, "
+            f"{e['center'][1]:.1f}) m, semi-axes {e['semi_axes'][0]:.1f} x {e['semi_axes'][1]:.1f} m at "
+            f"{math.degrees(e['angle']):.1f} deg, holds {100 * e['inside']:.2f} % of the samples"
+            for label, e in found]
 
 
 def _ci(r, name):
