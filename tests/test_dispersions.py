@@ -15,6 +15,7 @@ from flightsim_jax import InputError
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import parse_deck
 from flightsim_jax.studies import dispersions as D
+from flightsim_jax.studies.paths import deck_value
 
 import tomllib
 
@@ -228,6 +229,30 @@ def test_adding_a_dispersion_changes_no_other_draw(spec, program):
         np.testing.assert_array_equal(np.asarray(value), np.asarray(vb[path]), err_msg=path)
     # and another seed or sample index does change them
     assert not np.array_equal(np.asarray(va[DIST["normal"].path])[1:], np.asarray(va[DIST["normal"].path])[:-1])
+
+
+def test_a_draw_is_the_documented_recipe(spec, program):
+    """The README's and the module's recipe, written out here apart from the library: sample ``i`` keys
+    ``fold_in(PRNGKey(seed), i)``, each dispersion ``fold_in(that, h)`` with ``h`` the first 4 bytes (little-endian)
+    of SHA-256 of its path, and the draw is the distribution's JAX sampler on that key, combined with the deck's
+    nominal by the mode. ``draw`` gives exactly these values."""
+    import hashlib
+
+    normal = D.Normal("events.E1.propulsion.thrust_vac", mode="scale", sigma=0.01, mean=0.002)
+    uniform = D.Uniform("events.E1.propulsion.isp_vac", mode="offset", low=-2.0, high=3.0)
+    dset = D.prepare(spec, [normal, uniform], program)
+    seed, samples = 20261222, np.array([0, 7, 123456])
+    drawn = jax.device_get(D.draw(dset, seed, samples))
+    for d, got in zip((normal, uniform), drawn):
+        v0 = deck_value(spec, d.path)
+        h = int.from_bytes(hashlib.sha256(d.path.encode()).digest()[:4], "little")
+        for row, i in zip(got, samples):
+            key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), int(i)), np.uint32(h))
+            if d is normal:
+                want = v0 * (1.0 + (0.002 + 0.01 * jax.random.normal(key, np.shape(v0), dtype=float)))
+            else:
+                want = v0 + jax.random.uniform(key, np.shape(v0), dtype=float, minval=-2.0, maxval=3.0)
+            np.testing.assert_array_equal(row, np.asarray(want), err_msg=f"{d.path}, sample {i}")
 
 
 def test_a_sample_alone_equals_its_row_in_a_batch(drawn):

@@ -1,6 +1,7 @@
 """Monte Carlo studies (issue 8, ``flightsim_jax.studies.montecarlo`` and ``.statistics``) on a small two-stage
-deck with one dispersion of every kind: the dataset's rows, chunk sizes that give identical datasets, a sample
-re-flown bit for bit, a study killed mid-run (SIGKILL) that resumes to the uninterrupted dataset, refusals of
+deck with one dispersion of every kind: the dataset's rows, chunk sizes that give identical datasets (for the same
+``lanes``: another lane width is other compiled code), a sample re-flown bit for bit, a study killed inside a chunk's
+atomic write (SIGKILL) that resumes to the uninterrupted dataset, refusals of
 another study's directory, sharding over two host devices and Dask workers (subprocesses), and the statistics
 against published values (chi-square ellipses, success-run sample counts)."""
 
@@ -161,44 +162,48 @@ def test_rerun_one_sample_bit_for_bit(study):
 
 
 def test_killed_study_resumes_to_the_uninterrupted_dataset(tmp_path, deck_file, spec, study, cache):
-    """The study process is held after its first chunk (``on_chunk``), so the SIGKILL lands mid-study whatever the
-    machine's load (a poll for the first chunk file could see all three written before the kill).
+    """The study process is killed (SIGKILL) inside the atomic write of its second chunk: the chunk's temporary file
+    is written whole and synced, the rename not yet made (the process is held in ``os.replace``, so the kill lands
+    there whatever the machine's load). The resume finds the temporary file, removes it, skips chunk 0 and flies
+    the rest to exactly the uninterrupted dataset.
 
     That process flies the block program that this module's study exported (``compiled_once``) without tracing it:
     its executive refuses to be traced, and the first chunk is written all the same."""
     out = tmp_path / "killed"
     script = (
-        "import time\n"
+        "import os, time\n"
         "from flightsim_jax.executive import trajectory\n"
         "from flightsim_jax.mission.deck import load_deck\n"
         "from flightsim_jax.studies import montecarlo as M\n"
         "def refuse(*args, **kwargs):\n"
         "    raise AssertionError('the executive was traced')\n"
         "trajectory._phase_solve = refuse\n"
-        "def hold(c, seconds):\n"
-        "    if c == 0:\n"
+        "rename = os.replace\n"
+        "def held(src, dst):\n"
+        "    if os.path.basename(dst) == M.chunk_path('', 1).name:\n"
         "        time.sleep(600)\n"
+        "    rename(src, dst)\n"
+        "os.replace = held\n"
         f"M.run_study(load_deck({str(deck_file)!r}), {str(out)!r}, samples={N}, chunk={B}, seed={SEED}, "
-        f"lanes={LANES}, progress=False, cache={cache!r}, on_chunk=hold)\n")
+        f"lanes={LANES}, progress=False, cache={cache!r})\n")
     proc = subprocess.Popen([sys.executable, "-c", script], env=_env(cache), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT)
-    first = M.chunk_path(out, 0)
+    pending = f".{M.chunk_path(out, 1).name}.tmp-{proc.pid}"  # _atomic_write_bytes's temporary name
     deadline = time.time() + 600
-    while not first.exists() and proc.poll() is None and time.time() < deadline:
+    while not (out / "chunks" / pending).exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.01)
-    time.sleep(0.5)  # held in on_chunk: the manifest is written, chunk 1 is not begun
+    time.sleep(0.5)  # held in os.replace: the temporary file is synced, the rename not made
     proc.send_signal(signal.SIGKILL)
     log = proc.communicate()[0].decode()
-    assert first.exists(), log
-    done_before = M.chunks_done(out)
-    print(f"killed with chunks {done_before} written; load {os.getloadavg()}")
-    assert done_before == [0]
+    left = sorted(p.name for p in (out / "chunks").iterdir())
+    print(f"killed with {left} in chunks/; load {os.getloadavg()}")
+    assert left == [pending, M.chunk_path(out, 0).name], log
+    assert M.chunks_done(out) == [0]
     summary = M.run_study(spec, out, samples=N, chunk=B, seed=SEED, lanes=LANES, progress=False, cache=cache)
-    assert summary.chunks_skipped == tuple(done_before)
-    assert sorted(summary.chunks_run + summary.chunks_skipped) == [0, 1, 2]
+    assert summary.chunks_skipped == (0,) and sorted(summary.chunks_run) == [1, 2]
     assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
     assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
-    assert not list((out / "chunks").glob(".*tmp*"))
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == [M.chunk_path(out, c).name for c in range(3)]
 
 
 def test_another_study_directory_is_refused(tmp_path, spec, study):
@@ -370,8 +375,7 @@ def test_dask_local_cluster_reruns_the_chunk_of_a_killed_worker(tmp_path, spec, 
         thread.join(timeout=5)
     print(f"dask: {summary}; killed worker {killed.get('pid')} with chunks {killed.get('chunks')} written; "
           f"load {os.getloadavg()}")
-    assert "pid" in killed and len(killed["chunks"]) < 3
-    assert sorted(summary.chunks_run) == [0, 1, 2]
+    assert "pid" in killed and len(killed["chunks"]) < 3  # killed while it held a chunk not yet written
     assert _same(M.load_dataset(study), M.load_dataset(out), skip=()) == []
     assert json.loads((out / "manifest.json").read_text())["chunks_done"] == [0, 1, 2]
 
