@@ -7,7 +7,7 @@ another step sequence when the input moves, so the flown value carries a noise `
 step, accumulated over the steps) that is not a smooth function of the input. If every value the difference uses is
 within ``delta`` of a smooth curve, the Richardson combination is within ``3 delta / h`` of that curve's
 derivative: ``4 (2 delta) / (2 h/2) / 3 + (2 delta) / (2 h) / 3``. The test measures ``delta`` on the machine it runs on
-(:func:`value_noise`: residuals of a quartic least-squares fit to 17 values over ``[x - h, x + h]``, the
+(:func:`error_models.value_noise`: residuals of a quartic least-squares fit to 17 values over ``[x - h, x + h]``, the
 difference's own four among them) and bounds the relative gap by :data:`NOISE_MARGIN` times ``3 delta / (h |g|)``.
 The truncation is negligible beside it: the O(h^2) term of ``D`` is 1e-6 .. 2e-5 relative at these steps, and the
 O(h^4) term left is smaller by ``(h / L)^2 / 80`` with ``L`` the input's scale (40 deg, 0.1 in C_D): below 1e-11.
@@ -27,6 +27,8 @@ from flightsim_jax.environment.earth import ecef_from_eci
 from flightsim_jax.vehicle import ConstantDrag, RigidMass
 from flightsim_jax.verification import nesc
 
+from error_models import richardson, value_noise
+
 TOL = 1e-12  # solver rtol = atol
 NOISE_POINTS = 17  # equispaced over [x - h, x + h]: x +- h and x +- h/2 among them
 NOISE_MARGIN = 3.0
@@ -34,24 +36,10 @@ NOISE_MARGIN = 3.0
 curve: a factor 3 covers a noise the fit underestimates by that much."""
 
 
-def richardson(value, x, h):
-    """Richardson extrapolation of central differences of ``value`` at ``x`` with steps ``h`` and ``h / 2``."""
-    central = lambda step: (value(x + step) - value(x - step)) / (2 * step)
-    return (4 * central(0.5 * h) - central(h)) / 3
-
-
-def value_noise(value, x, h):
-    """``delta``: the largest deviation of ``value`` from a smooth curve over ``[x - h, x + h]`` (the residuals of a
-    least-squares quartic through :data:`NOISE_POINTS` equispaced values)."""
-    s = np.linspace(-1.0, 1.0, NOISE_POINTS)
-    f = np.array([value(x + h * si) for si in s])
-    fit = np.polynomial.polynomial.Polynomial.fit(s, f, 4)
-    return float(np.max(np.abs(f - fit(s))))
-
 
 def fd_bound(value, x, h, g):
     """The bound on ``|g / richardson(value, x, h) - 1|`` from the error model (module docstring)."""
-    return NOISE_MARGIN * 3.0 * value_noise(value, x, h) / (h * abs(g))
+    return NOISE_MARGIN * 3.0 * value_noise(value, x, h, NOISE_POINTS) / (h * abs(g))
 
 
 # --- (a) NESC case 6: final altitude against the drag coefficient -----------------------------------

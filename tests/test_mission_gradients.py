@@ -30,6 +30,8 @@ from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
 from flightsim_jax.vehicle.propulsion import RocketEngine
 
+from error_models import richardson, value_noise
+
 DECK = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 PARAMETERS = ("stage-1 thrust_vac [N]", "stage-3 isp_vac [s]", "E1 pitch [rad]")
 OUTPUTS = ("final semi-major axis [m]", "final eccentricity [-]")
@@ -182,21 +184,21 @@ def _rounding_resolution(problem, mode, jac, moves):
 FD_RELATIVE_STEP = (1e-4, 3e-4, 3e-5)
 """Finite-difference steps relative to each parameter (stage-1 thrust, stage-3 Isp, pitch), from a scan of
 relative steps 3e-3 ... 1e-5 (below): where neighbouring steps agree best."""
-FD_RTOL_ECCENTRICITY = (3.5e-6, 1.8e-6, 3.9e-6)
+FD_MARGIN = 3.0
 """Richardson-extrapolated central differences of the replayed flight vs forward mode, d(eccentricity)/d(each
-parameter), relative: 3x the worst of two measurements, 1.17e-6, 5.8e-7, 1.27e-6 (the differences of the
-forward-mode program's primal, as here: 1.17e-6, 2.5e-7, 4.8e-7; of a separately compiled primal: 3.9e-7,
-5.8e-7, 1.27e-6: at these steps the differences are at the flight's noise, which moves with the compile).
+parameter), relative, are bounded by this times the error model of :mod:`error_models`: the truncation estimate
+``|R(h) - R(h/2)|`` plus the noise term ``3 delta / h``, ``delta`` the replayed eccentricity's deviation from a
+smooth curve over ``[x - h, x + h]`` (9 values), both measured in the run. The margin covers a noise the quartic
+fit sees partly as curve, and the O(h^4) term's estimate from two levels.
 
 The differences fly the recorded step sequence too, so the flight is a smooth function of the parameters and
-the differences converge. Measured over relative steps 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5: thrust 5.4e-5,
-4.0e-4, 8.4e-5, 3.9e-7, 1.1e-6, 5.0e-6; Isp 7.3e-5, 2.5e-6, 5.8e-7, 1.0e-6, 5.7e-6, 5.4e-6; pitch 3.7e-5,
-1.3e-4, 8.1e-5, 3.2e-6, 1.3e-6, 1.5e-6. Larger steps leave the linear range (they move the guided cut-offs
-by seconds); smaller ones meet the flight's own noise, ~5e-11 relative in the eccentricity (the event times'
-bisection tolerance, 1e-12 s, and rounding). The issue's 1e-6 is reached to within a factor of 1.3. Before the replay, on each perturbed flight's own adaptive steps, the floors were 1.7e-4, 9.8e-5,
-2.0e-4: the step sizes move with the parameters, which the differences see and the derivatives do not.
-The semi-major axis is not compared: E9 fires on it, so its derivatives lie below the finite differences'
-noise floor."""
+the differences converge; what is left is the event times' bisection tolerance (1e-12 s), rounding, and the
+curvature of the guided cut-offs, which move with the inputs. Measured on the AMD EPYC CI machine: errors 1.2e-6,
+5.8e-7, 1.3e-6 (over relative steps 3e-3 ... 1e-5 the error was smallest at these steps; larger ones leave the
+linear range, moving the guided cut-offs by seconds). Before the replay, on each perturbed flight's own adaptive
+steps, the floors were 1.7e-4, 9.8e-5, 2.0e-4: the step sizes move with the parameters, which the differences see
+and the derivatives do not. The semi-major axis is not compared: E9 fires on it, so its derivatives lie below the
+finite differences' noise floor."""
 
 
 def test_eccentricity_jacobian_matches_richardson_differences(problem):
@@ -206,15 +208,13 @@ def test_eccentricity_jacobian_matches_richardson_differences(problem):
         flown = derivatives.replay(derivatives.evaluate_at(problem["parameters"], jnp.asarray(x)), problem["record"])
         return np.asarray(derivatives.evaluate_at(problem["final_orbit"], flown))
 
-    def central(i, h):
-        e = np.zeros(3)
-        e[i] = h
-        return (value(x0 + e) - value(x0 - e)) / (2 * h)
-
-    errors = []
+    errors, bounds = [], []
     for i in range(3):
         h = FD_RELATIVE_STEP[i] * abs(x0[i])
-        rich = (4 * central(i, 0.5 * h) - central(i, h)) / 3
-        errors.append(abs(rich[1] - problem["jac_fwd"][1, i]) / abs(problem["jac_fwd"][1, i]))
-    print(f"d(eccentricity)/d{PARAMETERS}: Richardson FD vs forward mode, relative: {errors}")
-    assert np.all(np.asarray(errors) < np.asarray(FD_RTOL_ECCENTRICITY)), errors
+        along = lambda t: value(x0 + t * np.eye(3)[i])[1]  # noqa: E731  (eccentricity, parameter i moved by t)
+        rich, finer = richardson(along, 0.0, h), richardson(along, 0.0, 0.5 * h)
+        g = problem["jac_fwd"][1, i]
+        errors.append(abs(rich - g) / abs(g))
+        bounds.append(FD_MARGIN * (abs(rich - finer) + 3.0 * value_noise(along, 0.0, h, 9) / h) / abs(g))
+    print(f"d(eccentricity)/d{PARAMETERS}: Richardson FD vs forward mode, relative: {errors}; bounds {bounds}")
+    assert np.all(np.asarray(errors) < np.asarray(bounds)), (errors, bounds)
