@@ -121,13 +121,23 @@ def cmd_run(args) -> int:
     print(f"done in {time.perf_counter() - t1:.1f} s (compile + run)\n")
     print(format_event_table(program, result))
     if args.out:
-        try:
-            files = write_all(args.out, program, result, figures=not args.no_figures)
-        except ValueError as err:  # the deck's output quantities do not cover the figures
-            print(f"no figures: {err}")
-            files = write_all(args.out, program, result, figures=False)
+        files = write_all(args.out, program, result, figures=_figures(args))
         print("\nwrote " + ", ".join(str(f) for f in files))
     return 0 if int(result.status) == 0 else 3
+
+
+def _figures(args) -> bool:
+    """Whether ``run`` and ``montecarlo rerun`` write the figures: unless ``--no-figures``, wherever matplotlib (the
+    ``plot`` extra) is installed; every figure is drawn whatever the deck logs (:func:`~flightsim_jax.io.report.
+    write_figures`), so this is the one reason to go without them, and it is said."""
+    from importlib.util import find_spec
+
+    if args.no_figures:
+        return False
+    if find_spec("matplotlib") is None:
+        print("no figures: matplotlib is not installed (pip install 'flightsim_jax[plot]')")
+        return False
+    return True
 
 
 def cmd_checkcases(args) -> int:
@@ -176,15 +186,21 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_montecarlo_report(args) -> int:
+    """The report of a study directory; with ``--figures`` also its figures and ``figures/statistics.csv``: the
+    report's statistics table, every column (the figures leave out the columns that do not vary)."""
     from pathlib import Path
 
-    from .studies.statistics import report
+    from .studies.statistics import describe, report
 
-    print(report(args.dir))
+    table = describe(args.dir)
+    print(report(args.dir, table=table))
     if args.figures:
         from .studies.plots import write_figures
 
-        files = write_figures(args.dir, Path(args.dir) / "figures", event=args.event)
+        out = Path(args.dir) / "figures"
+        files = write_figures(args.dir, out, event=args.event)
+        table.to_csv(out / "statistics.csv", index_label="quantity")
+        files.append(out / "statistics.csv")
         print("\nwrote " + ", ".join(str(f) for f in files))
     return 0
 
@@ -209,11 +225,7 @@ def cmd_montecarlo_rerun(args) -> int:
         for c, v in _final_elements(program, result).items() if c in finals))
     print("\n" + format_event_table(program, result))
     out = Path(args.out or Path(args.dir) / f"sample-{args.sample}")
-    try:
-        files = write_all(out, program, result, figures=not args.no_figures)
-    except ValueError as err:  # the deck's output quantities do not cover the figures
-        print(f"no figures: {err}")
-        files = write_all(out, program, result, figures=False)
+    files = write_all(out, program, result, figures=_figures(args))
     print("\nwrote " + ", ".join(str(f) for f in files))
     return 0 if not differ else 1
 
@@ -419,9 +431,11 @@ def main(argv=None) -> int:
     mc.set_defaults(func=cmd_montecarlo)
     mcr = sub.add_parser("montecarlo-report", help="statistics of a study directory (= montecarlo report DIR)")
     mcr.add_argument("dir", help="study directory")
-    mcr.add_argument("--figures", action="store_true", help="also write DIR/figures/*.png (histograms, scatter "
-                     "matrix, apsis and ground ellipses; the plot extra)")
-    mcr.add_argument("--event", help="event of the ellipses (default: the last with both apsides logged)")
+    mcr.add_argument("--figures", action="store_true", help="also write DIR/figures/*.png (targets, insertion "
+                     "apsides, input correlations, impact points, histograms, scatter matrix, the ellipses where the "
+                     "covariance is not degenerate; the plot extra) and DIR/figures/statistics.csv")
+    mcr.add_argument("--event", help="insertion event without a [targeting] section, and the ellipses' (default: "
+                     "the last with both apsides logged)")
     mcr.set_defaults(func=cmd_montecarlo_report)
     mcx = sub.add_parser("montecarlo-rerun", help="re-fly one sample of a study with its time history (= montecarlo "
                          "rerun DIR --sample I)")

@@ -275,7 +275,7 @@ def _classify(deck, path, kind, message):
     return None
 
 
-FUZZ_COUNTS = (1792, 1628, 164)
+FUZZ_COUNTS = (1798, 1634, 164)
 """(variants tried, refused, accepted) for the bundled deck: pinned, so that a change of what input processing accepts
 shows here (a change of the deck changes them too, on purpose)."""
 

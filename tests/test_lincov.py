@@ -141,8 +141,10 @@ def test_dispersion_study_notebook_executes(study):
     line = next(ln for ln in outputs.splitlines() if ln.startswith("STUDY_SUMMARY "))
     summary = json.loads(line[len("STUDY_SUMMARY "):])
     assert summary["samples"] == 32 and summary["completed"] == 32
-    assert summary["figures"] == ["histograms.png", "scatter_matrix.png", "apsides_ellipse.png", "ground_ellipse.png"]
-    assert images == 4
+    # no ellipse figures: the cut-off's apoapsis is its target and the equatorial flight's latitude 0, to rounding
+    assert summary["figures"] == ["histograms.png", "scatter_matrix.png", "targets.png", "insertion.png",
+                                  "correlations.png"]
+    assert images == 5
     for name, c in summary["comparison"].items():
         # common random numbers: LinCov's J S_x J^T against the sample sigma of the same draws (nonlinearity only;
         # measured 3.4e-3 at most, MECO.time); the plain LinCov sigma within 3 standard errors of the Monte Carlo's

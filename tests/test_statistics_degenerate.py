@@ -1,13 +1,12 @@
 """Dispersion ellipses of singular covariances (issue 24): a pair on a line (``x + y`` constant, as the apsis
 altitudes after an event on the semi-major axis), a constant column, too few samples. :func:`ellipse` raises
-:class:`~flightsim_jax.studies.statistics.DegenerateCovariance` (never ``math domain error``) and the report and
-figures say why there is no ellipse. Synthetic data only: no mission is flown."""
+:class:`~flightsim_jax.studies.statistics.DegenerateCovariance` (never ``math domain error``), the report says why
+there is no ellipse and the figures draw none. Synthetic data only: no mission is flown."""
 
 import json
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from flightsim_jax.studies import statistics as S
@@ -127,14 +126,16 @@ def test_apsides_lines_name_a_constant_apoapsis():
     assert len(lines) == 2 and all("ellipse: center" in s for s in lines)
 
 
-def test_figure_notes_a_missing_ellipse():
+def test_no_ellipse_figure_over_a_degenerate_cloud(tmp_path):
+    """The apsides on a line (E10 fired on the semi-major axis) draw no ellipse figure, only the insertion figures
+    (the cloud as it is); before the change ``apsides_ellipse.png`` was written with the reason in place of the
+    ellipse. E9's apsides, not on a line, keep theirs."""
     pytest.importorskip("matplotlib")
     from flightsim_jax.studies import plots
+    from flightsim_jax.studies.montecarlo import load_dataset
 
-    plt = plots._pyplot()
-    fig, ax = plt.subplots()
-    try:
-        plots._ellipse_axes(ax, pd.Series(_on_the_line(n=40)[0]), pd.Series(_on_the_line(n=40)[1]), 1e-3)
-        assert not ax.patches and any("fully correlated" in t.get_text() for t in ax.texts)
-    finally:
-        plt.close(fig)
+    df = load_dataset(_study(tmp_path / "study", *_on_the_line(n=60)))
+    names = {p.name for p in plots.write_figures(df, tmp_path / "line", event="E10", scatter=0)}
+    assert "apsides_ellipse.png" not in names and {"targets.png", "insertion.png"} <= names
+    names = {p.name for p in plots.write_figures(df, tmp_path / "e9", event="E9", scatter=0)}
+    assert "apsides_ellipse.png" in names

@@ -8,13 +8,16 @@ Units in files: SI, angles in degrees, altitudes in km where the column name say
 
 import csv
 import json
+import textwrap
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from .._math.quaternion import rotation_angle
-from ..executive.trajectory import STATUS
+from .._math.quaternion import euler321_from_quat, quat_conjugate, quat_multiply, rotation_angle
+from ..environment.earth import q_ecef_ned, q_eci_ecef
+from ..executive.trajectory import STATUS, SUMMARY
 
 _STATE_COLUMNS = ("r_x", "r_y", "r_z", "v_x", "v_y", "v_z", "q0", "q1", "q2", "q3", "w_x", "w_y", "w_z", "m")
 _ELEMENTS = ("semi_major_axis", "eccentricity", "inclination", "apoapsis_altitude", "periapsis_altitude")
@@ -124,66 +127,346 @@ def summary(program, result) -> dict:
     }
 
 
+G0 = 9.80665
+"""Standard gravity [m/s^2]: the figures' accelerations in g."""
+
+
+def _output(name, column=None):
+    """A figure quantity read as it is from one output (``column``: one component of a vector output)."""
+    return (name,), (lambda q, t, earth: q[name]) if column is None else (lambda q, t, earth: q[name][:, column])
+
+
+def _geodetic(earth, r_ecef):
+    return jax.device_get(jax.vmap(earth.geodetic_from_ecef)(jnp.asarray(r_ecef)))
+
+
+def _pitch(q, t, earth):
+    """Pitch [rad] of the acting attitude ``q_eci_body`` above the local geodetic horizontal: the 3-2-1 Euler pitch
+    relative to NED, as the vector field's ``euler_ned``."""
+    def one(ti, lat, lon, q_eci_body):
+        q_eci_ned = quat_multiply(q_eci_ecef(earth, ti), q_ecef_ned(lat, lon))
+        return euler321_from_quat(quat_multiply(quat_conjugate(q_eci_ned), q_eci_body))[1]
+
+    return jax.device_get(jax.vmap(one)(jnp.asarray(t), q["latitude"], q["longitude"], q["q_eci_body"]))
+
+
+def _flight_path_angle(v_rel_ned):
+    """Earth-relative flight-path angle [rad] above the local geodetic horizontal, from the NED velocity."""
+    speed = np.linalg.norm(v_rel_ned, axis=1)
+    return np.arcsin(np.clip(-v_rel_ned[:, 2] / np.maximum(speed, 1e-12), -1.0, 1.0))
+
+
+FIGURE_SOURCES = (
+    ("latitude", (_output("latitude"), (("r_ecef",), lambda q, t, earth: _geodetic(earth, q["r_ecef"]).latitude))),
+    ("longitude", (_output("longitude"), (("r_ecef",), lambda q, t, earth: _geodetic(earth, q["r_ecef"]).longitude))),
+    ("altitude", (_output("altitude"), (("r_ecef",), lambda q, t, earth: _geodetic(earth, q["r_ecef"]).altitude))),
+    ("inertial_speed", (_output("inertial_speed"),)),
+    ("earth_relative_speed", (_output("earth_relative_speed"),
+                              (("v_rel_ned",), lambda q, t, earth: np.linalg.norm(q["v_rel_ned"], axis=1)))),
+    ("flight_path_angle", (_output("flight_path_angle"),
+                           (("v_rel_ned",), lambda q, t, earth: _flight_path_angle(q["v_rel_ned"])))),
+    ("mass", (_output("mass"), _output("mass.mass"))),
+    ("dynamic_pressure", (_output("dynamic_pressure"), _output("air.dynamic_pressure"))),
+    ("axial_acceleration", (_output("specific_force_body", 0),
+                            (("propulsion.force_body", "aerodynamics.force_body", "mass"), lambda q, t, earth:
+                             (q["propulsion.force_body"][:, 0] + q["aerodynamics.force_body"][:, 0]) / q["mass"]))),
+    ("pitch", (_output("euler_ned", 1), (("q_eci_body", "latitude", "longitude"), _pitch))),
+)
+"""Where the figures get each quantity on the output grid (SI: m, m/s, kg, Pa, m/s^2, rad): ``(name, ((needed names,
+f(q, t, earth)), ...))``, the first way whose names are all at hand (the deck's outputs, or the figure quantities found
+before) wins. Every way is the
+library's own definition of the quantity: the geodetic position from ``r_ecef`` by the Earth model's
+``geodetic_from_ecef``, the Earth-relative speed and flight-path angle from the NED velocity ``v_rel_ned``, the axial
+acceleration (the specific force along body x, what an axial accelerometer senses [m/s^2]) from the thrust and
+aerodynamic forces, the pitch from the acting attitude ``q_eci_body`` as the vector field's ``euler_ned``. The Earth
+model is the first event's (``program.models.earth``)."""
+
+
+class _Flight:
+    """The flight as the figures see it: each of :data:`FIGURE_SOURCES` on the output grid up to the end of flight,
+    merged with its t⁻/t⁺ values at the events where the event log holds it (the :data:`SUMMARY` quantities: exact
+    values at burn-outs and jettisons, which a coarse grid steps over, and the only values when the deck logs none)."""
+
+    def __init__(self, program, res):
+        self.rows = event_rows(program, res)
+        self.status = int(res.status)
+        self.t_final = float(res.t_final)
+        grid = np.asarray(res.grid)
+        keep = grid <= self.t_final
+        self.t = grid[keep]
+        q = {k: np.asarray(v)[keep] for k, v in res.history.items()}
+        self.grid, self.missing = {}, {}
+        for name, ways in FIGURE_SOURCES:
+            for needs, f in ways:
+                if all(n in self.grid or n in q for n in needs):
+                    self.grid[name] = np.asarray(f({**q, **self.grid}, self.t, program.models.earth), float)
+                    break
+            else:
+                self.missing[name] = " or ".join(" + ".join(f"'{n}'" for n in needs) for needs, _ in ways)
+
+    def series(self, names, t0=-np.inf, t1=np.inf):
+        """``(t [s] (n,), values [SI] (len(names), n), on_grid)`` of the quantities ``names`` within ``[t0, t1]``
+        where all of them have finite values, or None where there are none: the output grid's points where all are
+        on it (``on_grid``), and the events' t⁻/t⁺ points where all are :data:`SUMMARY` quantities."""
+        on_grid = all(n in self.grid for n in names)
+        t = [self.t] if on_grid else []
+        v = [np.stack([self.grid[n] for n in names])] if on_grid else []
+        if all(n in SUMMARY for n in names):
+            for r in self.rows:
+                for side in (["minus"] if r["slot"] > 0 else []) + ["plus"]:
+                    t.append(np.array([r["time"]]))
+                    v.append(np.array([[r[side][n]] for n in names]))
+        if not t:
+            return None
+        t, v = np.concatenate(t), np.concatenate(v, axis=1)
+        order = np.argsort(t, kind="stable")  # a grid point at an event's time is its t⁻ state: first
+        t, v = t[order], v[:, order]
+        inside = (t >= t0) & (t <= t1) & np.all(np.isfinite(v), axis=0)
+        return (t[inside], v[:, inside], on_grid) if inside.any() else None
+
+    def why(self, names):
+        """Why ``names`` have no common values: the outputs that would give each one missing."""
+        missing = [n for n in names if n in self.missing]
+        return ("; ".join(f"{n}: not among the deck's outputs (log {self.missing[n]})" for n in missing) if missing
+                else f"{' and '.join(names)}: no values here")
+
+
+def ascent_window(rows, t_final, m_final):
+    """``(start, end)`` [s] of the powered ascent from the event log (``rows``: :func:`event_rows`, the first event
+    always among them): from the first event (liftoff) to the end of the last burning phase before the first long
+    coast, or ``(start, None)`` when no phase burns.
+
+    A phase (from one event's t⁺ to the next one's t⁻, or to ``t_final`` with mass ``m_final`` [kg] where the flight
+    stopped between events) burns where its mass falls: the propellant flow is the only mass rate, and jettisons
+    and ``delta_mass`` act at the events, between phases, so this needs neither thrust among the outputs nor a grid
+    fine enough to catch a short burn. Consecutive phases of one kind (split by events during a burn or a coast) are
+    one burn or coast. A coast is long where it outlasts the flight before it: a staging coast lasts seconds
+    against minutes of powered flight, a parking-orbit or ballistic coast outlasts the ascent (the bundled mission:
+    the ascent ends at E5, 469 s, the parking-orbit coast lasts 1500 s)."""
+    times = [r["time"] for r in rows]
+    phases = [(times[j], times[j + 1], rows[j]["plus"]["mass"] > rows[j + 1]["minus"]["mass"])
+              for j in range(len(rows) - 1)]
+    if t_final > times[-1]:
+        phases.append((times[-1], t_final, rows[-1]["plus"]["mass"] > m_final))
+    segments = []
+    for a, b, burning in phases:
+        if segments and segments[-1][2] == burning:
+            segments[-1] = (segments[-1][0], b, burning)
+        else:
+            segments.append((a, b, burning))
+    start, end = times[0], None
+    for a, b, burning in segments:
+        if burning:
+            end = b
+        elif end is not None and b - a > a - start:
+            break
+    return start, end
+
+
+def downrange(earth, latitude0, longitude0, latitude, longitude):
+    """Surface distance [m] of ground points (geodetic ``latitude``, ``longitude`` [rad], arrays) from the point
+    ``(latitude0, longitude0)``: the angle between the two points' ECEF radii on the Earth model's surface times the
+    radius there (an arc on the sphere through the launch site, not the ellipsoid's geodesic)."""
+    ground = jax.device_get(jax.vmap(lambda la, lo: earth.ecef_from_geodetic(la, lo, 0.0))(
+        jnp.asarray(latitude, float), jnp.asarray(longitude, float)))
+    r0 = np.asarray(earth.ecef_from_geodetic(latitude0, longitude0, 0.0))
+    return np.linalg.norm(r0) * np.arctan2(np.linalg.norm(np.cross(r0, ground), axis=1), ground @ r0)
+
+
+def _clusters(positions, span, gap=0.015):
+    """Indices of increasing ``positions`` in groups, each position within ``gap * span`` of its group's first: the
+    marks that share one label, so that the labels of a cluster (the ascent's events on a 55 000 s axis) do not print
+    over each other."""
+    groups = []
+    for i, x in enumerate(positions):
+        if groups and x - positions[groups[-1][0]] <= gap * span:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    return groups
+
+
+def _cluster_label(names):
+    return ", ".join(names) if len(names) <= 3 else f"{names[0]}…{names[-1]}"
+
+
+def _event_lines(ax, rows, t0, t1, label=True):
+    """Thin grey vertical lines at the events within ``[t0, t1]`` [s], with their names near the top of the axes
+    (one label per :func:`_clusters` group: ``E1…E5``)."""
+    inside = [r for r in rows if t0 <= r["time"] <= t1]
+    for r in inside:
+        ax.axvline(r["time"], color="0.7", lw=0.6, zorder=0)
+    if label:
+        for group in _clusters([r["time"] for r in inside], t1 - t0):
+            ax.text(inside[group[0]]["time"], 0.97, _cluster_label([inside[i]["name"] for i in group]),
+                    transform=ax.get_xaxis_transform(), rotation=90, va="top", ha="right", fontsize=6, color="0.35")
+
+
+def _note(ax, text):
+    ax.text(0.5, 0.5, textwrap.fill(text, 48), transform=ax.transAxes, ha="center", va="center", fontsize=7,
+            color="0.3")
+
+
+def _time_panel(ax, flight, curves, ylabel, t0, t1, dots=False):
+    """Plot ``curves`` (``(name, scale, legend label)``) against time over ``[t0, t1]`` on ``ax``: lines through the
+    output grid (and the events; ``dots``: with a dot at each point, where the grid is coarse on the axis), markers
+    where only the events give values; a note in place of each curve the flight has no values of."""
+    notes, legend = [], len(curves) > 1
+    for name, scale, label in curves:
+        s = flight.series((name,), t0, t1)
+        if s is None:
+            notes.append(flight.why((name,)))
+            continue
+        t, (v,), on_grid = s
+        legend |= not on_grid
+        ax.plot(t, v * scale, (".-" if dots else "-") if on_grid else "o", ms=3,
+                label=(label or name) + ("" if on_grid else " (at the events only)"))
+    if notes:
+        _note(ax, "\n".join(notes))
+    if legend and len(notes) < len(curves):
+        ax.legend(fontsize=7, loc="best")
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(t0, t1)
+    ax.grid(True, alpha=0.3)
+
+
+def _title(program, flight, what):
+    names = program.layout.event_names
+    status = "" if flight.status == 0 else f" — {STATUS[flight.status]}"
+    return f"{names[0]} … {names[-1]}: {what}{status}"
+
+
 def write_figures(out_dir, program, result) -> list[Path]:
-    """PNG figures: altitude, speed, mass and dynamic pressure against time; ground track; with the
-    :data:`GNC_QUANTITIES` logged (a 6DOF flight with autopilot and navigation), attitude error, gimbal angles, angle of
-    attack and navigation error (``gnc.png``). Needs the ``plot`` extra (matplotlib); returns the files written."""
+    """PNG figures: altitude, speed, mass and dynamic pressure against time (``time_history.png``); the powered
+    ascent (``ascent.png``, :func:`ascent_window`): altitude against downrange, and speed, dynamic pressure, axial
+    acceleration and pitch against time on the ascent's own time axis (on the bundled mission's 55 000 s axis the
+    ascent is a sliver); the ground track; with the :data:`GNC_QUANTITIES` logged (a 6DOF flight with autopilot and
+    navigation), attitude error, gimbal angles, angle of attack and navigation error (``gnc.png``). Events are thin
+    grey lines with their names on every time axis.
+
+    Each quantity comes from the deck's outputs or is computed from them (:data:`FIGURE_SOURCES`), merged with its
+    values at the events (:class:`_Flight`); a panel whose quantity the flight does not give says so in its place,
+    so every figure is written whatever the deck logs. Needs the ``plot`` extra (matplotlib); returns the files
+    written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     res = jax.device_get(result)
-    grid = np.asarray(res.grid)
-    keep = grid <= float(res.t_final)
-    t = grid[keep]
-    h = res.history
-    need = {"altitude", "inertial_speed", "mass", "dynamic_pressure", "latitude", "longitude"}
-    missing = need - set(h)
-    if missing:
-        raise ValueError(f"figures need output quantities {sorted(missing)}")
-    files = []
+    flight = _Flight(program, res)
+    out_dir = Path(out_dir)
+    files = [_time_history_figure(out_dir, program, flight, plt),
+             _ascent_figure(out_dir, program, flight, float(res.y_final.m), plt),
+             _ground_track_figure(out_dir, program, flight, plt)]
+    if all(k in res.history for k in GNC_QUANTITIES):
+        grid = np.asarray(res.grid)
+        files.append(_gnc_figure(out_dir, program, res, flight.rows, grid <= float(res.t_final), plt))
+    return files
+
+
+def _save(fig, path, plt):
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _time_history_figure(out_dir, program, flight, plt):
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for ax, (key, label, scale) in zip(axes.flat, [("altitude", "altitude [km]", 1e-3),
-                                                   ("inertial_speed", "inertial speed [m/s]", 1.0),
-                                                   ("mass", "mass [t]", 1e-3),
-                                                   ("dynamic_pressure", "dynamic pressure [kPa]", 1e-3)]):
-        ax.plot(t, np.asarray(h[key])[keep] * scale)
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-        for r in event_rows(program, res):
-            ax.axvline(r["time"], color="0.7", lw=0.6)
+    t0 = flight.rows[0]["time"]  # the first event (slot 0 always fires)
+    t1 = max(flight.t_final, t0 + 1e-9)
+    for k, (ax, (curves, ylabel)) in enumerate(zip(axes.flat, [
+            ([("altitude", 1e-3, None)], "altitude [km]"),
+            ([("inertial_speed", 1.0, "inertial"), ("earth_relative_speed", 1.0, "Earth-relative")], "speed [m/s]"),
+            ([("mass", 1e-3, None)], "mass [t]"),
+            ([("dynamic_pressure", 1e-3, None)], "dynamic pressure [kPa]")])):
+        _time_panel(ax, flight, curves, ylabel, t0, t1)
+        _event_lines(ax, flight.rows, t0, t1, label=k < 2)
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"{program.layout.event_names[0]} … {program.layout.event_names[-1]}: time histories")
+    fig.suptitle(_title(program, flight, "time histories"))
     fig.tight_layout()
-    p = Path(out_dir) / "time_history.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    files.append(p)
+    return _save(fig, out_dir / "time_history.png", plt)
 
+
+def _ascent_figure(out_dir, program, flight, m_final, plt):
+    """Altitude against downrange (events marked), and speed, dynamic pressure, axial acceleration [g] and pitch
+    (with the Earth-relative flight-path angle: their difference is the angle of attack in the pitch plane, in
+    still air) against time, over :func:`ascent_window`; the whole flight where no phase burns. A dot marks every
+    point: the event log gives the summary quantities at each burn-out, but the axial acceleration and the pitch
+    are on the output grid alone (every 20 s on the bundled deck), so a burn-out's peak acceleration shows as the
+    last grid point before it."""
+    start, end = ascent_window(flight.rows, flight.t_final, m_final)
+    if end is None:
+        end, what = max(flight.t_final, start + 1e-9), "no phase burns propellant: the whole flight"
+    else:
+        last = next((r["name"] for r in flight.rows if r["time"] == end), "the end of flight")
+        what = f"powered ascent, {flight.rows[0]['name']} to {last} ({start:.0f} … {end:.0f} s)"
+    fig = plt.figure(figsize=(11, 10))
+    grid = fig.add_gridspec(3, 2)
+    ax = fig.add_subplot(grid[0, :])
+    where = ("latitude", "longitude", "altitude")
+    track = flight.series(where, start, end)
+    if track is None:
+        _note(ax, "altitude against downrange: " + flight.why(where))
+    else:
+        _, (lat, lon, alt), on_grid = track
+        earth = program.models.earth
+        ax.plot(downrange(earth, lat[0], lon[0], lat, lon) * 1e-3, alt * 1e-3, ".-" if on_grid else "o", ms=3)
+        # the events at t⁺, the last one (the burn-out that ends the ascent) at t⁻
+        marks = [(r["name"], r["plus"] if r["time"] < end else r["minus"]) for r in flight.rows
+                 if start <= r["time"] <= end]
+        x = downrange(earth, lat[0], lon[0], [m["latitude"] for _, m in marks], [m["longitude"] for _, m in marks])
+        ax.plot(x * 1e-3, [m["altitude"] * 1e-3 for _, m in marks], "k.", ms=5)
+        for group in _clusters(x, x[-1] - x[0]):
+            ax.annotate(_cluster_label([marks[i][0] for i in group]),
+                        (x[group[0]] * 1e-3, marks[group[0]][1]["altitude"] * 1e-3), textcoords="offset points",
+                        xytext=(3, -9), fontsize=7)
+        ax.set_xlabel("downrange from the launch site [km]")
+    ax.set_ylabel("altitude [km]")
+    ax.grid(True, alpha=0.3)
+    panels = [([("inertial_speed", 1.0, "inertial"), ("earth_relative_speed", 1.0, "Earth-relative")], "speed [m/s]"),
+              ([("dynamic_pressure", 1e-3, None)], "dynamic pressure [kPa]"),
+              ([("axial_acceleration", 1.0 / G0, None)], "axial acceleration [g]"),
+              ([("pitch", 180.0 / np.pi, "pitch"), ("flight_path_angle", 180.0 / np.pi, "flight-path angle")],
+               "pitch, flight-path angle [deg]")]
+    for k, (curves, ylabel) in enumerate(panels):
+        ax = fig.add_subplot(grid[1 + k // 2, k % 2])
+        _time_panel(ax, flight, curves, ylabel, start, end, dots=True)
+        _event_lines(ax, flight.rows, start, end, label=k < 2)
+        if k >= 2:
+            ax.set_xlabel("time [s]")
+    fig.suptitle(_title(program, flight, what))
+    fig.tight_layout()
+    return _save(fig, out_dir / "ascent.png", plt)
+
+
+def _ground_track_figure(out_dir, program, flight, plt):
     fig, ax = plt.subplots(figsize=(10, 5))
-    lon = np.rad2deg(np.asarray(h["longitude"])[keep])
-    lat = np.rad2deg(np.asarray(h["latitude"])[keep])
-    breaks = np.where(np.abs(np.diff(lon)) > 180)[0] + 1  # split at the date line
-    for seg_lon, seg_lat in zip(np.split(lon, breaks), np.split(lat, breaks)):
-        ax.plot(seg_lon, seg_lat, "b-", lw=1)
-    ax.plot(lon[:1], lat[:1], "g^", label="launch")
+    where = ("latitude", "longitude")
+    track = flight.series(where)
+    if track is None:
+        _note(ax, flight.why(where))
+    else:
+        _, (lat, lon), on_grid = track
+        lat, lon = np.rad2deg(lat), np.rad2deg(lon)
+        if on_grid:
+            breaks = np.where(np.abs(np.diff(lon)) > 180)[0] + 1  # split at the date line
+            for seg_lon, seg_lat in zip(np.split(lon, breaks), np.split(lat, breaks)):
+                ax.plot(seg_lon, seg_lat, "b-", lw=1)
+        else:
+            ax.plot(lon, lat, "b.", ms=4, label="at the events only")
+        ax.plot(lon[:1], lat[:1], "g^", label="launch")
+        ax.plot(lon[-1:], lat[-1:], "rs", ms=4, label="end of flight")
+        ax.legend(fontsize=8)
     ax.set_xlim(-180, 180)
     ax.set_ylim(-90, 90)
     ax.set_xlabel("longitude [deg]")
     ax.set_ylabel("geodetic latitude [deg]")
-    ax.set_title("ground track")
+    ax.set_title(_title(program, flight, "ground track"))
     ax.grid(True, alpha=0.3)
-    ax.legend()
     fig.tight_layout()
-    p = Path(out_dir) / "ground_track.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    files.append(p)
-    if all(k in h for k in GNC_QUANTITIES):
-        files.append(_gnc_figure(Path(out_dir), program, res, keep, plt))
-    return files
+    return _save(fig, out_dir / "ground_track.png", plt)
 
 
 GNC_QUANTITIES = ("q_eci_body", "guidance.q_eci_body", "control.gimbal", "air.alpha", "air.beta", "air.v_air_body",
@@ -198,10 +481,11 @@ def attitude_error_angle(q_eci_body, q_eci_cmd):
     return np.asarray(rotation_angle(np.asarray(q_eci_body), np.asarray(q_eci_cmd)))
 
 
-def _gnc_figure(out_dir, program, res, keep, plt):
+def _gnc_figure(out_dir, program, res, rows, keep, plt):
     """Attitude error (true attitude against guidance's command, and the navigated against the true), gimbal angles
     (with the actuators' position limits), angle of attack and sideslip (and the total angle of attack of the
-    air-relative velocity), navigation position and velocity errors, against time; events as grey lines."""
+    air-relative velocity), navigation position and velocity errors, against time; events as named grey lines
+    (``rows``: :func:`event_rows`)."""
     t = np.asarray(res.grid)[keep]
     h = {k: np.asarray(res.history[k])[keep] for k in GNC_QUANTITIES}
     v = h["air.v_air_body"]
@@ -232,11 +516,10 @@ def _gnc_figure(out_dir, program, res, keep, plt):
     twin = ax.twinx()
     twin.plot(t, h["navigation_error.velocity_norm"], color="C1", label="velocity [m/s]")
     twin.set_ylabel("navigation velocity error [m/s]")
-    for ax in axes.flat:
+    for k, ax in enumerate(axes.flat):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-        for r in event_rows(program, res):
-            ax.axvline(r["time"], color="0.7", lw=0.6)
+        _event_lines(ax, rows, t[0], float(res.t_final), label=k < 2)
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
     fig.suptitle("flight control and navigation")

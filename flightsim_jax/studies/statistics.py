@@ -36,6 +36,25 @@ def _frame(data, columns=None):
     return load_dataset(data, columns=None if columns is None else ["sample", "status", *columns])
 
 
+CONSTANT_RTOL = 1e-12
+"""Relative spread below which a column is one value (:func:`is_constant`)."""
+
+
+def is_constant(x, scale: float = 0.0) -> bool:
+    """Whether the finite values of ``x`` are one value to rounding and root finding: their spread at most
+    :data:`CONSTANT_RTOL` of their largest magnitude, or of ``scale`` where that is larger (no finite value: constant
+    too). A quantity an event criterion fires on (the time since an event, a cut-off's apoapsis, a semi-major axis) is
+    its target to the root finder's tolerance: on the bundled deck's study the spreads of E2.time, E7's apoapsis
+    altitude and E9's semi-major axis are 7.5e-14, 4.1e-14 and 1.1e-13 of their values, while the smallest spread of a
+    dispersed quantity is 6.7e-11 (the final semi-major axis, moved by J2 after E9). ``scale``: the magnitude the
+    rounding is relative to where the values sit at zero, e.g. pi for an angle [rad] (the latitude of an equatorial
+    flight: 6e-18 rad of rounding in tests/data/burn_to_apoapsis.toml). Such a column is a number, not a
+    distribution: the report's table keeps it, the histograms leave it out."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return x.size == 0 or bool(np.ptp(x) <= CONSTANT_RTOL * max(np.max(np.abs(x)), scale))
+
+
 def status_table(data) -> dict:
     """``{"counts": {status name: count}, "failed": [(sample, status name), ...]}`` of a dataset (directory or
     DataFrame)."""
@@ -204,10 +223,10 @@ def samples_for_reliability(reliability: float, confidence: float, failures: int
     return n
 
 
-def report(directory, columns: Sequence[str] | None = None) -> str:
+def report(directory, columns: Sequence[str] | None = None, *, table=None) -> str:
     """The text report of a study directory: manifest, status counts with the failed samples, statistics with
     bootstrap intervals, apsis ellipses at the last event with both apsides, and the samples needed for
-    99.73 % / 90 %."""
+    99.73 % / 90 %. ``table``: the statistics already computed (``describe(directory, columns)``), not again."""
     from .montecarlo import read_manifest
 
     manifest = read_manifest(directory)
@@ -220,7 +239,7 @@ def report(directory, columns: Sequence[str] | None = None) -> str:
         shown = ", ".join(f"{s} ({why})" for s, why in status["failed"][:50])
         lines.append(f"excluded from the statistics ({len(status['failed'])} failed samples): {shown}"
                      + (" …" if len(status["failed"]) > 50 else ""))
-    table = describe(directory, columns)
+    table = describe(directory, columns) if table is None else table
     lines.append("")
     lines.append(f"{'quantity':<40} {'n':>6} {'mean':>15} {'std':>12} " + " ".join(f"{'p' + format(q, 'g'):>15}"
                                                                                   for q in PERCENTILES))
