@@ -180,10 +180,21 @@ def test_a_vector_criterion_is_refused_with_its_components_named(spec):
         build_mission(spec)
 
 
-def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
-    """d|w(10 s)|^2 / d(kp, period, c) through 10^4 sample intervals (T = 1 ms, the gain change at 1.1 s):
-    reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) against forward mode (ForwardMode, jacfwd).
-    Required 1e-9; measured: agree to 2.9e-13 relative (the period's derivative; 2e-15 and 2e-14 the others)."""
+PERIOD = 1.00005e-3
+"""The sample period of the 10^4-interval flight [s]: 1100 samples ``j T`` before the gain change at 1.1 s and 8900
+samples ``1.1 + j T`` before the end at 10 s. The flight is a smooth function of T only between the periods at which
+a sample instant crosses an event, where the count changes: a sample crossing the gain change adds ``T e`` to the
+integrator state (a jump in the final rate), one crossing the end holds a new moment for a vanishing time (a kink).
+At T = 1 ms exactly the instants 1100 T and 1.1 + 8900 T fall on the two events, so the derivative there is one-sided
+and central differences straddle the jump; here the nearest such periods are 1 ms (both crossings, 5.0e-8 s below)
+and 8.9 s / 8899 (6.2e-8 s above), outside the differences' steps (:data:`FD_STEPS`)."""
+
+
+@pytest.fixture(scope="module")
+def ten_thousand_intervals(spec):
+    """d|w(10 s)|^2 / d(kp, period, c) at (2, :data:`PERIOD`, c) through 10^4 sample intervals (the gain change at
+    1.1 s): reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) and forward mode (ForwardMode, jacfwd), and
+    the flight itself (``final_rate``, for the differences)."""
     spec = _deck_with(spec, 0, period=1e-3)  # the deck's period sets the phase loop's interval budget
     spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0),
                                events=spec.events[:2] + (dataclasses.replace(
@@ -198,15 +209,79 @@ def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(spec):
         res = run_mission(program, adjoint=adjoint)
         return jnp.sum(res.y_final.w**2), res
 
-    theta = jnp.array([2.0, 1e-3, C])
+    theta = jnp.array([2.0, PERIOD, C])
     (value, res), grad_rev = jax.jit(jax.value_and_grad(lambda th: final_rate(th, None), has_aux=True))(theta)
     jac_fwd = jax.jit(jax.jacfwd(lambda th: final_rate(th, diffrax.ForwardMode())[0]))(theta)
+    return dict(final_rate=final_rate, theta=np.asarray(theta), value=float(value), res=res,
+                grad_rev=np.asarray(grad_rev), jac_fwd=np.asarray(jac_fwd))
+
+
+def test_reverse_mode_through_ten_thousand_intervals_matches_forward_mode(ten_thousand_intervals):
+    """d|w(10 s)|^2 / d(kp, period, c) through 10^4 sample intervals (T = :data:`PERIOD`, the gain change at 1.1 s):
+    reverse mode (checkpointed loop, RecursiveCheckpointAdjoint) against forward mode (ForwardMode, jacfwd).
+    Required 1e-9; measured: agree to 5.3e-14 relative (the period's derivative; 3.6e-15 kp, 9.0e-14 c; at T = 1 ms
+    exactly, before :data:`PERIOD`: 2.9e-13, 2e-15, 2e-14)."""
+    res, grad_rev, jac_fwd = (ten_thousand_intervals[k] for k in ("res", "grad_rev", "jac_fwd"))
     assert int(res.status) == 0
     # 10^4 sample intervals: 1100 samples before the gain change at 1.1 s, 8900 after it (the clock restarted)
     assert int(res.log.minus.discrete["control"]["k"][1]) == 1100
     assert int(res.y_final.discrete["control"]["k"]) == 8900
-    np.testing.assert_allclose(np.asarray(grad_rev), np.asarray(jac_fwd), rtol=1e-12, atol=0)
-    assert np.all(np.abs(np.asarray(grad_rev)) > 1e-6)
+    print(f"reverse vs forward, relative per parameter (kp, period, c): {np.abs(grad_rev / jac_fwd - 1)}")
+    np.testing.assert_allclose(grad_rev, jac_fwd, rtol=1e-12, atol=0)
+    assert np.all(np.abs(grad_rev) > 1e-6)
+
+
+NOISE_POINTS = 17
+"""Values of the flight per parameter, equispaced over ``[x - h, x + h]`` (``tests/test_gradients.py``'s
+``value_noise``): x +- h, x +- h/2 and x +- h/4, the differences' own, among them."""
+FD_STEPS = (0.04, 4e-8)
+"""The steps h of the differences in kp [N m s/rad] and in the period [s]. kp acts on the first 1.1 s only, smoothly:
+a scan of h = 0.04, 0.01, 0.0025, 6e-4 gave the smallest bound at 0.04 (noise-limited: the Richardson estimate
+4.3e-10 relative, the noise floor 1.1e-9). The period's step is limited by the sample counts (:data:`PERIOD`): at
+4e-8 s every value of the stencil has 1100 and 8900 samples (asserted); h = 2e-8, 1e-8, 5e-9 gave larger bounds."""
+FD_MARGIN = 3.0
+"""The bound on ``|g - R(h/2)|``, g the reverse-mode derivative and R the Richardson extrapolation ``(4 D(h/2) -
+D(h)) / 3`` of central differences D: this times the Richardson error estimate ``|R(h) - R(h/2)|`` plus the value
+noise floor ``3 delta / (h/2)`` (``tests/test_gradients.py``'s model: every value within ``delta`` of a smooth curve;
+``delta`` the largest residual of a quartic least-squares fit to the :data:`NOISE_POINTS` values). The estimate
+bounds R(h/2)'s truncation error whenever that error at least halves with h (it is O(h^4): it falls sixteenfold).
+The factor is ``tests/test_gradients.py``'s ``NOISE_MARGIN``: the fit sees part of the noise as curve."""
+
+
+def test_reverse_mode_through_ten_thousand_intervals_matches_richardson_differences(ten_thousand_intervals):
+    """The reverse-mode derivatives of the fixture with respect to a gain (kp) and a period against
+    Richardson-extrapolated central differences of the same flight (its primal, compiled alone: cheaper than the
+    derivative programs' values), within :data:`FD_MARGIN`'s bound. Forward mode agreeing with reverse mode does not
+    show that either differentiates what is flown (a ``stop_gradient`` on the sample instants passes that test)."""
+    fx = ten_thousand_intervals
+    theta, grad_rev = fx["theta"], fx["grad_rev"]
+
+    @jax.jit
+    def flown(th):
+        value, res = fx["final_rate"](th, None)
+        return value, res.status, res.log.minus.discrete["control"]["k"][1], res.y_final.discrete["control"]["k"]
+
+    s = np.linspace(-1.0, 1.0, NOISE_POINTS)
+    for i, name in ((0, "kp"), (1, "period")):
+        h = FD_STEPS[i]
+        points = [theta + h * si * np.eye(3)[i] for si in s]
+        out = [jax.device_get(flown(jnp.asarray(th))) for th in points]
+        assert {(int(st), int(k1), int(k2)) for _, st, k1, k2 in out} == {(0, 1100, 8900)}  # one smooth piece
+        f = np.array([float(v) for v, *_ in out])
+        delta = float(np.max(np.abs(f - np.polynomial.polynomial.Polynomial.fit(s, f, 4)(s))))
+        mid = NOISE_POINTS // 2
+
+        def central(j):  # the central difference with step (j / mid) h
+            return (f[mid + j] - f[mid - j]) / (2 * h * j / mid)
+
+        rich_h, rich_h2 = (4 * central(mid // 2) - central(mid)) / 3, (4 * central(mid // 4) - central(mid // 2)) / 3
+        g = grad_rev[i]
+        error = abs(g - rich_h2) / abs(g)
+        bound = FD_MARGIN * (abs(rich_h - rich_h2) + 3 * delta / (h / 2)) / abs(g)
+        print(f"d|w|^2/d{name}: reverse {g:.12g}, Richardson R(h) {rich_h:.12g} R(h/2) {rich_h2:.12g} (h {h:g}); "
+              f"|g - R(h/2)| / |g| = {error:.3g}, bound {bound:.3g} (estimate {abs(rich_h - rich_h2) / abs(g):.3g}, "
+              f"noise floor {3 * delta / (h / 2) / abs(g):.3g}, delta {delta:.3g})")
+        assert error <= bound, (name, error, bound)
 
 
 # --- bad input, refused before any compile --------------------------------------------------------------------

@@ -6,7 +6,8 @@ Compiled programs, shared through module-scoped fixtures:
   achieves) and the reverse-mode one (a third vary that moves nothing, for the zero-column refusal and the
   forward/reverse comparison);
 - the same deck's targeting vmapped over six dispersed samples (batched targeting: one compile of the vmapped
-  jacfwd, ~180 s cold at load 6.5);
+  jacfwd, ~180 s cold at load 6.5), and the vmapped jacrev of batched reverse-mode targeting over two of them
+  (compared with it: ~105 CPU s cold, ~55 s with the persistent cache);
 - the bundled four-stage mission: the reverse-mode Jacobian of its ``[targeting]`` section (six varies, four
   achieves), compiled once by ``flightsim target`` and reused by the test that calls it again; and one forward
   run (``flightsim run`` of the written deck).
@@ -19,12 +20,14 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from flightsim_jax import InputError, cli
 from flightsim_jax.mission.deck import load_deck, parse_deck
+from flightsim_jax.studies import dispersions as disp
 from flightsim_jax.studies import targeting as tg
 
 MU = 3.986004418e14  # [m^3/s^2]
@@ -394,7 +397,7 @@ def batched(hohmann_spec):
 
     dispersions = (disp.Normal("initial.speed", mode="scale", sigma=SPEED_SIGMA),)
     prep, dset = tg.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
-    return prep, tg.solve_batched(prep, dset, seed=11, samples=BATCH)
+    return prep, dset, tg.solve_batched(prep, dset, seed=11, samples=BATCH)
 
 
 BATCH_RTOL = 5e-11
@@ -404,7 +407,7 @@ in 5 or 6 accepted steps, 8 batched passes; compile + first pass 179 s at load 6
 
 
 def test_batched_targeting_retargets_every_dispersed_sample(batched):
-    prep, res = batched
+    prep, _, res = batched
     speeds = np.asarray(res.dispersed[0])
     print(f"batched targeting of {BATCH} samples (compile + first pass {res.compile_seconds:.0f} s, total "
           f"{res.seconds:.0f} s, load {os.getloadavg()}):\n" + tg.format_batched(res))
@@ -417,6 +420,100 @@ def test_batched_targeting_retargets_every_dispersed_sample(batched):
           f"iterations {res.iterations}")
     assert np.all(np.abs(rel) < BATCH_RTOL), rel
     assert 1 <= res.iterations.max() <= prep.problem.max_iterations
+
+
+BATCHED_ULP_MOVES = tuple((j, k) for j in range(2) for k in (-3, -1, 1, 2))
+"""Moves of the two varies (burn 1, burn 2), each by k units in the last place of its deck value, over which float64's
+resolution of the batched residuals and Jacobians is measured, as ``test_mission_gradients.ULP_MOVES``."""
+BATCHED_FWD_REV_MARGIN = 2.0
+"""The batched reverse-mode residuals and Jacobian (``_batched_value_and_jacobian_reverse``: ``jacrev`` under
+``vmap``) against the batched forward-mode ones (the ``jacfwd`` the batched targeting above compiled), per entry,
+are bounded by this times the sum of the two programs' resolutions of it.
+
+Error model (``test_mission_gradients.FWD_REV_MARGIN``'s): both programs evaluate the same function (each sample's
+flight with the deck's step control gives r and records its steps, J is that of the flight on those steps), so in
+exact arithmetic they agree; each compiled program's rounding moves its result by up to its resolution, the largest
+response to the :data:`BATCHED_ULP_MOVES` (for r, less the exact change ``J dx`` of the move; the Jacobian's exact
+change over a few ulps is ~1e-16 relative), so the gap is at most the sum. The margin covers a rounding tail the
+eight moves per sample did not reach.
+
+Each move flies its own adaptive steps (the batched routine records them at every point), so a resolution holds the
+step sequence's response to the last bits too: measured, burn 1 moved by -3 ulps changes J by 1.1e-8 and 3.0e-8
+relative (d apoapsis, d semi-major axis) and r by 0.055 and 0.10 tolerance units, the other moves 1e-10 or less. The
+bound is then 4.4e-8, 1.2e-7 and 5.3e-10 relative on J's nonzero entries (0.22 and 0.40 on r): a flip of the step
+sequence between the two programs (the gap before the targeter used recorded steps, :data:`FWD_REV_RTOL`) stays
+inside it, a column off by 1e-6 does not. Measured gaps: r equal to the last bit (the two programs fly the same
+adaptive steps), J 2.2e-15 relative at most."""
+
+
+def _ulp_moved(prep, j, k):
+    """Scaled varies that move vary ``j``'s deck value by ``k`` units in the last place (the others at the start)."""
+    start, scale = np.asarray(prep.compiled.start), np.asarray(prep.compiled.scale)
+    value = start[j]
+    for _ in range(abs(k)):
+        value = np.nextafter(value, math.copysign(math.inf, k))
+    x = np.zeros(start.size)
+    x[j] = (value - start[j]) / scale[j]
+    return x
+
+
+def _batched_rows(fn, batch, prep, dset, samples, xs, values, keys):
+    """``fn`` (a batched value-and-Jacobian) at rows (sample, scaled varies), ``batch`` rows per call (the batch it
+    was compiled for; the last call padded with the first row): ``(r, J, status, fired)``, one row each."""
+    samples, xs = np.asarray(samples), np.asarray(xs)
+    pad = (-samples.size) % batch
+    samples, xs = np.concatenate([samples, samples[:1].repeat(pad)]), np.concatenate([xs, xs[:1].repeat(pad, 0)])
+    parts = []
+    for a in range(0, samples.size, batch):
+        s = samples[a:a + batch]
+        r, jac, (_, status, fired) = fn(jnp.asarray(xs[a:a + batch]), tuple(jnp.asarray(v[s]) for v in values),
+                                        keys[s], prep.program, prep.compiled, dset.resolution)
+        parts.append([np.asarray(q) for q in (r, jac, status, fired)])
+    return [np.concatenate(q)[:samples.size - pad] for q in zip(*parts)]
+
+
+def test_batched_reverse_mode_matches_batched_forward_mode(batched):
+    """``_batched_value_and_jacobian_reverse`` (the batched targeting of a problem with more varies than achieves;
+    ``jacrev`` through the logged summaries, which :mod:`~flightsim_jax.executive.derivatives` avoids) on two of the
+    dispersed samples above, against the batched forward mode compiled there: the residuals and the Jacobian agree
+    within the error model of :data:`BATCHED_FWD_REV_MARGIN`, with no NaN, and d apoapsis / d burn 2 is zero in both.
+
+    ``jacrev`` reads one logged quantity per achieve; the other quantities' tables are not differentiated (the slot
+    scan drops them), but the read quantity is, at every slot: one singular at another event's slot (where a
+    single-case study reads the logged state instead) would give 0 x inf = NaN there. Neither of this deck's is."""
+    prep, dset, _ = batched
+    values = [np.asarray(v) for v in jax.device_get(disp.draw(dset, 11, np.arange(BATCH)))]
+    keys = disp.draw_keys(11, np.arange(BATCH))
+    n = len(prep.paths)
+    moves = [(s, _ulp_moved(prep, j, k)) for j, k in BATCHED_ULP_MOVES for s in range(2)]
+    samples = [0, 1] + [s for s, _ in moves]
+    xs = [np.zeros(n), np.zeros(n)] + [x for _, x in moves]
+    rows = {"forward": _batched_rows(tg._batched_value_and_jacobian_forward, BATCH, prep, dset, samples, xs, values,
+                                     keys),
+            "reverse": _batched_rows(tg._batched_value_and_jacobian_reverse, 2, prep, dset, samples, xs, values,
+                                     keys)}
+    resolution = {}
+    for mode, (r, jac, status, fired) in rows.items():
+        assert np.all(status == 0) and np.all(fired), (mode, status, fired)
+        assert np.all(np.isfinite(r)) and np.all(np.isfinite(jac)), mode
+        s = np.asarray(samples[2:])
+        dx = np.asarray(xs[2:])
+        r_moved = np.abs(r[2:] - r[s] - np.einsum("bij,bj->bi", jac[s], dx))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            jac_moved = np.where(jac[s] != 0.0, np.abs(jac[2:] - jac[s]) / np.abs(jac[s]), 0.0)
+        resolution[mode] = (np.max(r_moved, axis=0), np.max(jac_moved, axis=0))
+    (r_f, jac_f, *_), (r_r, jac_r, *_) = rows["forward"], rows["reverse"]
+    r_f, jac_f, r_r, jac_r = r_f[:2], jac_f[:2], r_r[:2], jac_r[:2]
+    assert np.array_equal(jac_f == 0.0, jac_r == 0.0) and np.all(jac_r[:, 0, 1] == 0.0)
+    nonzero = jac_r != 0.0
+    gap_r = np.abs(r_f - r_r)
+    gap_jac = np.where(nonzero, np.abs(jac_f - jac_r) / np.where(nonzero, np.abs(jac_r), 1.0), 0.0)
+    bound_r = BATCHED_FWD_REV_MARGIN * (resolution["forward"][0] + resolution["reverse"][0])
+    bound_jac = BATCHED_FWD_REV_MARGIN * (resolution["forward"][1] + resolution["reverse"][1])
+    print(f"batched reverse vs forward, two samples: |r gap| {gap_r} (bound {bound_r}) [tolerance units]; "
+          f"J gap, relative per entry {gap_jac} (bound {bound_jac}); resolution {resolution}")
+    assert np.all(gap_r <= bound_r), (gap_r, bound_r)
+    assert np.all(gap_jac[nonzero] < np.broadcast_to(bound_jac, gap_jac.shape)[nonzero]), (gap_jac, bound_jac)
 
 
 def test_batched_targeting_flies_each_sample_with_its_monte_carlo_key(hohmann_spec, monkeypatch):
