@@ -1,10 +1,13 @@
-"""The README's main job: `flightsim run --out DIR` flies the bundled mission and writes its outputs. (In the worker
+"""The README's main job: `flightsim run --out DIR` flies the bundled mission and writes its outputs; the README's
+Monte Carlo commands as printed. (In the worker
 of test_mission.py, conftest.SAME_PROCESS: the command's flight of the bundled deck is the one compiled there.)"""
 
 import csv
 import dataclasses
 import json
+import shlex
 from importlib import resources
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -86,3 +89,38 @@ def test_checkcases_table(capsys):
     assert main(["checkcases"]) == 0
     text = capsys.readouterr().out
     assert "altitudeMsl_ft" in text and "FAIL" not in text
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+README_SMALL = {"--samples": "4", "--chunk": "4", "--sample": "1"}
+"""The README's Monte Carlo commands flown as printed but for their sizes: 4 samples, one chunk of one lane block
+(lanes 4, the default), and sample 1 re-flown."""
+
+
+def _readme_monte_carlo_commands():
+    """The command lines of the README's Monte Carlo block (the first ``bash`` block after "## Monte Carlo
+    studies"), comments dropped."""
+    text = README.read_text()
+    block = text[text.index("## Monte Carlo studies"):].split("```bash\n", 1)[1].split("```", 1)[0]
+    return [shlex.split(line.split("#", 1)[0]) for line in block.splitlines() if line.strip()]
+
+
+def test_readme_monte_carlo_commands_as_printed(tmp_path, monkeypatch, capsys):
+    """Each command of the README's Monte Carlo block, run as printed (sizes from :data:`README_SMALL`, in a scratch
+    directory): the study flies the bundled deck, the report states its E9 apsides fully correlated (E9 fires on the
+    semi-major axis, so apoapsis + periapsis is constant: there the report died in ``math.sqrt`` of a negative
+    eigenvalue) and writes its figures, and the re-flown sample matches its row bit for bit. The re-flight's time
+    history is the bundled flight compiled in this worker (test_mission.py's)."""
+    commands = _readme_monte_carlo_commands()
+    assert [c[:2] for c in commands] == [["flightsim", "montecarlo"]] * 3 and len(commands) == 3
+    monkeypatch.chdir(tmp_path)
+    for argv in commands:
+        argv = [README_SMALL.get(prev, a) for prev, a in zip([None, *argv], argv)]
+        assert main(argv[1:]) == 0, argv
+    out = capsys.readouterr().out
+    assert "ran 1 chunks, 0 already done" in out
+    assert "E9 t+ apoapsis/periapsis altitude: apoapsis and periapsis are fully correlated here" in out
+    assert "a = const" in out and "identical to its dataset row, bit for bit" in out
+    study = tmp_path / commands[0][commands[0].index("--out") + 1]
+    for name in ("targets.png", "insertion.png", "correlations.png", "histograms.png", "statistics.csv"):
+        assert (study / "figures" / name).stat().st_size > 0, name
