@@ -141,6 +141,14 @@ def test_jettison_at_the_first_event_is_refused(deck):
     assert msg.startswith("events[0] (E1).jettison: "), msg
 
 
+@pytest.mark.parametrize("field, value", [("delta_mass", 100.0), ("delta_v", [0.0, 10.0, 0.0])])
+def test_a_jump_at_the_first_event_is_refused(deck, field, value):
+    """Nor its delta_mass or delta_v: the executive skips the first event's t⁰ jumps (``apply = hit & ~first``), so
+    a deck giving one would fly as if it did not."""
+    msg = _refused(deck, lambda d: d["events"][0].update({field: value}))
+    assert msg.startswith(f"events[0] (E1).{field}: ") and "not applied" in msg, msg
+
+
 def test_first_stage_other_than_zero_needs_the_initial_mass(deck):
     """Without ``initial.mass_kg`` the flight starts at the liftoff mass, every stage loaded: it starts on stage 0."""
     def edit(d):

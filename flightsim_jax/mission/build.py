@@ -706,7 +706,8 @@ def _check_staging(spec, events, sel: _Selection):
     a jettison but no new index the propellant would be negative by the dropped dry mass (a burnout criterion then
     fires at once), and a skipped or lowered index miscounts whole stages. The last stage cannot be dropped while
     the model stays in force (no stage would be left to burn); selecting another mass model at that event can.
-    The first event's jumps are not applied (the flight starts there), so it has no jettison; and without
+    The first event's jumps are not applied (the flight starts there), so it has no jettison, delta_mass or
+    delta_v; and without
     ``initial.mass_kg`` the flight starts at the liftoff mass, every stage loaded, so on stage 0."""
     mass = MODELS["mass"]
     running = {}  # mass model name -> its parameters as they stand (the values given so far)
@@ -723,6 +724,13 @@ def _check_staging(spec, events, sel: _Selection):
             if e.jettison:
                 raise deck_error(f"{path}.jettison", "the first event has no jettison: the flight starts there and its "
                                  "state jumps are not applied (nothing has flown to drop)")
+            if e.delta_mass != 0.0:
+                raise deck_error(f"{path}.delta_mass", f"got {e.delta_mass!r}, but the first event's state jumps are "
+                                 "not applied (the flight starts there): give the starting mass as initial.mass_kg")
+            if np.any(np.asarray(e.delta_v, dtype=float) != 0.0):
+                raise deck_error(f"{path}.delta_v", f"got {list(np.asarray(e.delta_v, dtype=float))}, but the first "
+                                 "event's state jumps are not applied (the flight starts there): give the starting "
+                                 "velocity in [initial]")
             s0 = _stage_index(running.get(after, {}), cls) if _stage_bookkeeping(cls) else 0
             if s0 != 0 and "mass_kg" not in spec.initial:
                 raise deck_error(f"{path}.mass.stage", f"the flight starts on stage {s0}, but without initial.mass_kg "
