@@ -21,7 +21,7 @@ from importlib import resources
 from ._checks import InputError
 
 BUNDLED = "four_stage.toml"
-CACHED = ("run", "lincov", "target", "optimize", "sensitivity")
+CACHED = ("run", "lincov", "target", "optimize", "sensitivity", "montecarlo-rerun")
 """Commands whose programs are compiled under the persistent cache here (``montecarlo`` sets it up itself)."""
 
 
