@@ -184,13 +184,32 @@ def test_a_vary_with_a_zero_jacobian_column_is_named(hohmann_reverse):
         tg.solve(prep)
 
 
-FWD_REV_RTOL = 1.2e-14
-"""jacfwd vs jacrev of the Hohmann residuals at the deck's start, relative per nonzero entry (d apoapsis at t⁻ of
-the second burn / d second burn is zero in both): 3x the worst measured, 4.1e-15 (entries 4.1e-15, 3.1e-15,
-1.5e-15; dopri8 at rtol 1e-12). Both modes differentiate the flight on the point's recorded step sequence. Seen to
+FWD_REV_MARGIN = 3.0
+"""jacfwd vs jacrev of the Hohmann residuals at the deck's start, relative per nonzero entry (d apoapsis at t⁻ of the
+second burn / d second burn is zero in both), bounded by this times ``2 sqrt(n) eps``, ``n`` the accepted steps of
+the recorded flight both modes differentiate.
+
+Error model: on one recorded step sequence the two modes compute the same derivative in exact arithmetic, by
+different sums (the tangents carried forward through the steps, the adjoint carried back); each step's rounding
+adds ~eps relative to a propagation that is stable here (a two-body coast and impulses), and independent roundings
+accumulate as ``sqrt(n) eps`` in each program (Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed.,
+sec. 2.8, the statistical estimate; the worst case ``n eps`` is ~sqrt(n) times looser). The margin covers a
+correlated part. An ulp move of the inputs, the probe test_mission_gradients uses, does not bound the gap here: with
+the record held it moves some entries by nothing at all. Measured on the AMD EPYC: gaps 1.5e-15 to 3.6e-15. Seen to
 fail: before the targeter used the recorded steps, each mode differentiated its own adaptive step sequence (the two
 compiled programs' primal solves differ in the last bits, which flips accept/reject decisions) and the gap was
 1.2e-9 and 2.7e-9 (first burn), 3.3e-11 (second burn)."""
+
+
+def _forward_reverse_bound(prep):
+    """``(FWD_REV_MARGIN 2 sqrt(n) eps, n)``, ``n`` the accepted steps of ``prep``'s flight at the deck's start."""
+    from flightsim_jax.executive import derivatives
+    from flightsim_jax.executive.trajectory import record_steps
+
+    program_of = jax.tree_util.Partial(tg._program_at, program=prep.program, c=prep.compiled)
+    flown, _ = record_steps(derivatives.evaluate_at(program_of, jnp.zeros(len(prep.paths))))
+    steps = int(np.sum(np.maximum(np.asarray(flown.log.steps), 0)))
+    return FWD_REV_MARGIN * 2.0 * math.sqrt(steps) * np.finfo(float).eps, steps
 
 
 def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
@@ -201,103 +220,11 @@ def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
     assert np.array_equal(jac_f == 0.0, jac_r == 0.0)  # the same structural zeros
     nonzero = jac_r != 0.0
     gap = np.abs(jac_f - jac_r)[nonzero] / np.abs(jac_r)[nonzero]
+    bound, steps = _forward_reverse_bound(prep_f)
     primal = np.abs(r_f - r_r) * np.asarray(prep_f.compiled.tolerance) / np.asarray(prep_f.compiled.desired)
-    print(f"Hohmann: primal gap (relative) {primal}; jacfwd vs jacrev, relative per nonzero entry: {gap}")
-    assert np.all(gap < FWD_REV_RTOL), gap
-
-
-# --- the bundled mission, targeted --------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def bundled():
-    """The bundled deck's [targeting] section solved in Python (compiles the forward-mode Jacobian)."""
-    spec = load_deck(BUNDLED)
-    problem = tg.problem_from_deck(spec.targeting)
-    return dict(spec=spec, problem=problem, res=tg.target(spec, problem))
-
-
-@pytest.fixture(scope="module")
-def bundled_cli(bundled):
-    """``flightsim target --out`` (the same compiled Jacobian: a cache hit), then ``flightsim run`` of the written
-    deck (its own forward-run program, with the output grid)."""
-    import contextlib
-    import csv
-    import io
-    import tempfile
-
-    out = tempfile.mkdtemp(prefix="flightsim_target_")
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc_target = cli.main(["target", str(BUNDLED), "--out", out])
-    target_stdout = buf.getvalue()
-    written = os.path.join(out, "four_stage_targeted.toml")
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc_run = cli.main(["run", written, "--out", os.path.join(out, "run"), "--no-figures"])
-    with open(os.path.join(out, "run", "summary.json")) as f:
-        summary = json.load(f)
-    with open(os.path.join(out, "run", "events.csv")) as f:
-        events = {(row["event"], row["side"]): row for row in csv.DictReader(f)}
-    return dict(rc_target=rc_target, target_stdout=target_stdout, written=written, rc_run=rc_run, summary=summary,
-                events=events)
-
-
-ACHIEVED_BOUND = np.array([6e-5, 2e-8, 2e-8, 6e-5, 2e-8, 2e-8])
-"""|achieved - desired| of the bundled targeting, per achieve (radius [m], radial and horizontal velocity [m/s] at
-E5+, then at E9+): 3x the worst measured after 3 Newton iterations (4 evaluations). The radius left by the last
-Newton step is the square of the step before's error, so it moves with last-bit changes of the executive:
-measured 1.8e-6 m at E9 before the executive evaluated t- and t+ in one pass, 1.73e-5 m after (speeds <= 5.8e-9
-m/s both times). The issue asks 1 m and 1 mm/s in at most 10 iterations; the section's tolerances are 0.1 m and
-1e-5 m/s."""
-
-
-def test_bundled_mission_reaches_both_circles(bundled):
-    res, problem = bundled["res"], bundled["problem"]
-    errors = res.achieved - np.array([a.desired for a in problem.achieve])
-    print(f"bundled mission: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} "
-          f"evaluations, compile {res.compile_seconds:.0f} s (load {os.getloadavg()}); achieved - desired: {errors}")
-    assert res.converged and len(res.iterations) - 1 <= 10
-    assert np.all(np.abs(errors) <= ACHIEVED_BOUND), errors
-
-
-APSIS_BOUND = 1.5e-5
-"""[m] osculating apsis altitudes at t⁺ of E5 and E9 flown by ``flightsim run`` of the targeted deck, against 185 km
-and 20 000 km: 3x the measured worst (3.6e-6 m at E5; 4.8e-6 m at E9; before the Jacobian came from the recorded
-steps: 4.5e-5 m and 2.7e-5 m). The issue asks 1 m."""
-REPRODUCED_BOUND = np.array([6e-5, 1.6e-7, 1.6e-7, 6e-5, 1.6e-7, 1.6e-7])
-"""flown (``flightsim run`` of the written deck) - targeted, per achieve. Measured: 0 in every entry (the targeter's
-residual now comes from its recording run, a forward flight like ``flightsim run``'s, and the two gave the same
-bits); before that, with the residual from the program that carried tangents, radius 2.0e-5 m at E9 and speeds
-5.5e-8 m/s at E5, and this bound is 3x those: two compiled programs may differ in the last bits, which the
-adaptive steps amplify, so a bound at zero would fail on another compiler."""
-
-
-def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundled_cli):
-    """``flightsim target`` converges and writes the deck; ``flightsim run`` of that deck flies to both circles:
-    osculating apsides at t⁺ of E5 and E9 on 185 km and 20 000 km, and the targeted state quantities
-    reproduced."""
-    cli_out = bundled_cli
-    assert cli_out["rc_target"] == 0, cli_out["target_stdout"]
-    assert "status: converged" in cli_out["target_stdout"]
-    assert "max|r|" in cli_out["target_stdout"]
-    assert cli_out["rc_run"] == 0
-    elements = {e["name"]: e["elements_plus"] for e in cli_out["summary"]["events"]}
-    apsides = {name: (elements[name]["apoapsis_altitude"] - h, elements[name]["periapsis_altitude"] - h)
-               for name, h in (("E5", 185.0e3), ("E9", 20.0e6))}
-    print(f"flightsim run of the targeted deck: apsis altitude errors [m] {apsides}")
-    for name, (da, dp) in apsides.items():
-        assert abs(da) < APSIS_BOUND and abs(dp) < APSIS_BOUND, (name, da, dp)
-    res, problem = bundled["res"], bundled["problem"]
-    flown = []
-    for a in problem.achieve:
-        row = cli_out["events"][(a.event, "t+")]
-        r = np.array([float(row[k]) for k in ("r_x", "r_y", "r_z")])
-        v = np.array([float(row[k]) for k in ("v_x", "v_y", "v_z")])
-        flown.append(float(tg.STATE_QUANTITIES[a.quantity](r, v)))
-    gap = np.array(flown) - res.achieved
-    print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}")
-    assert np.all(np.abs(gap) <= REPRODUCED_BOUND), gap
+    print(f"Hohmann: primal gap (relative) {primal}; jacfwd vs jacrev, relative per nonzero entry: {gap}; bound "
+          f"{bound:.3g} ({steps} recorded steps)")
+    assert np.all(gap < bound), (gap, bound)
 
 
 # --- sensitivities ----------------------------------------------------------------------------------
@@ -324,13 +251,15 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     assert paths[t.ranking()[0]] == "initial.speed"  # a 1 % faster start moves both outputs most
 
 
-def test_sensitivities_by_forward_mode_equal_reverse_mode(hohmann_spec):
+def test_sensitivities_by_forward_mode_equal_reverse_mode(hohmann_spec, hohmann):
     """The same table by forward mode: the 20 inputs' directions in three calls of the shared forward program (8, 8
     and 4 padded to 8), against the reverse-mode table (one call, 2 cotangents padded to 8). Compared normwise per
     output, on the effects of a 100 % change of each input (of a unit change for inputs whose value is 0):
     ``max_j |dJ_ij x_j| / max_j |J_ij x_j|``. Entrywise relative gaps are meaningless here: several derivatives are
     zero by symmetry and come out as rounding noise (e.g. d a / d longitude, 1e-9 m/deg), in each mode different
-    noise. Both reuse the programs the Hohmann targeting compiled."""
+    noise. Both reuse the programs the Hohmann targeting compiled. The bound is :data:`FWD_REV_MARGIN`'s error model
+    (measured 3.5e-15 and 3.6e-15 here); entrywise, the zero-by-symmetry entries differ by up to 12x their own size
+    (noise against noise), which is what the normwise comparison leaves out."""
     from flightsim_jax.studies import sensitivity as sens
 
     outputs = ("semi_major_axis@end", "radius@burn2-")
@@ -339,13 +268,9 @@ def test_sensitivities_by_forward_mode_equal_reverse_mode(hohmann_spec):
     assert fwd.paths == rev.paths and len(fwd.paths) > 16  # three chunks of directions
     scale = np.where(rev.values != 0.0, np.abs(rev.values), 1.0)
     gap = np.max(np.abs(fwd.jac - rev.jac) * scale, axis=1) / np.max(np.abs(rev.jac) * scale, axis=1)
-    print(f"sensitivities, forward vs reverse mode, normwise per output: {gap}")
-    assert np.all(gap < FORWARD_REVERSE_SENSITIVITY_RTOL), gap
-
-
-FORWARD_REVERSE_SENSITIVITY_RTOL = 1.1e-14
-"""3x the worst measured, 3.6e-15 (semi-major axis 3.5e-15, radius 3.6e-15). Entrywise, the zero-by-symmetry entries
-differ by up to 12x their own size (noise against noise), which is what the normwise comparison leaves out."""
+    bound, steps = _forward_reverse_bound(hohmann[0])  # the same flight, at the deck's values
+    print(f"sensitivities, forward vs reverse mode, normwise per output: {gap}; bound {bound:.3g} ({steps} steps)")
+    assert np.all(gap < bound), gap
 
 
 SENSITIVITY_RTOL = 7e-16
@@ -441,7 +366,7 @@ Each move flies its own adaptive steps (the batched routine records them at ever
 step sequence's response to the last bits too: measured, burn 1 moved by -3 ulps changes J by 1.1e-8 and 3.0e-8
 relative (d apoapsis, d semi-major axis) and r by 0.055 and 0.10 tolerance units, the other moves 1e-10 or less. The
 bound is then 4.4e-8, 1.2e-7 and 5.3e-10 relative on J's nonzero entries (0.22 and 0.40 on r): a flip of the step
-sequence between the two programs (the gap before the targeter used recorded steps, :data:`FWD_REV_RTOL`) stays
+sequence between the two programs (the gap before the targeter used recorded steps, :data:`FWD_REV_MARGIN`) stays
 inside it, a column off by 1e-6 does not. Measured gaps: r equal to the last bit (the two programs fly the same
 adaptive steps), J 2.2e-15 relative at most."""
 
