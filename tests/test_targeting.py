@@ -227,6 +227,100 @@ def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
     assert np.all(gap < bound), (gap, bound)
 
 
+# --- the bundled mission, targeted --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    """The bundled deck's [targeting] section solved in Python (compiles the forward-mode Jacobian)."""
+    spec = load_deck(BUNDLED)
+    problem = tg.problem_from_deck(spec.targeting)
+    return dict(spec=spec, problem=problem, res=tg.target(spec, problem))
+
+
+@pytest.fixture(scope="module")
+def bundled_cli(bundled):
+    """``flightsim target --out`` (the same compiled Jacobian: a cache hit), then ``flightsim run`` of the written
+    deck (its own forward-run program, with the output grid)."""
+    import contextlib
+    import csv
+    import io
+    import tempfile
+
+    out = tempfile.mkdtemp(prefix="flightsim_target_")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc_target = cli.main(["target", str(BUNDLED), "--out", out])
+    target_stdout = buf.getvalue()
+    written = os.path.join(out, "four_stage_targeted.toml")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc_run = cli.main(["run", written, "--out", os.path.join(out, "run"), "--no-figures"])
+    with open(os.path.join(out, "run", "summary.json")) as f:
+        summary = json.load(f)
+    with open(os.path.join(out, "run", "events.csv")) as f:
+        events = {(row["event"], row["side"]): row for row in csv.DictReader(f)}
+    return dict(rc_target=rc_target, target_stdout=target_stdout, written=written, rc_run=rc_run, summary=summary,
+                events=events)
+
+
+ACHIEVED_BOUND = np.array([6e-5, 2e-8, 2e-8, 6e-5, 2e-8, 2e-8])
+"""|achieved - desired| of the bundled targeting, per achieve (radius [m], radial and horizontal velocity [m/s] at
+E5+, then at E9+): 3x the worst measured after 3 Newton iterations (4 evaluations). The radius left by the last
+Newton step is the square of the step before's error, so it moves with last-bit changes of the executive:
+measured 1.8e-6 m at E9 before the executive evaluated t- and t+ in one pass, 1.73e-5 m after (speeds <= 5.8e-9
+m/s both times). The issue asks 1 m and 1 mm/s in at most 10 iterations; the section's tolerances are 0.1 m and
+1e-5 m/s."""
+
+
+def test_bundled_mission_reaches_both_circles(bundled):
+    res, problem = bundled["res"], bundled["problem"]
+    errors = res.achieved - np.array([a.desired for a in problem.achieve])
+    print(f"bundled mission: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} "
+          f"evaluations, compile {res.compile_seconds:.0f} s (load {os.getloadavg()}); achieved - desired: {errors}")
+    assert res.converged and len(res.iterations) - 1 <= 10
+    assert np.all(np.abs(errors) <= ACHIEVED_BOUND), errors
+
+
+APSIS_BOUND = 1.5e-5
+"""[m] osculating apsis altitudes at t⁺ of E5 and E9 flown by ``flightsim run`` of the targeted deck, against 185 km
+and 20 000 km: 3x the measured worst (3.6e-6 m at E5; 4.8e-6 m at E9; before the Jacobian came from the recorded
+steps: 4.5e-5 m and 2.7e-5 m). The issue asks 1 m."""
+REPRODUCED_BOUND = np.array([6e-5, 1.6e-7, 1.6e-7, 6e-5, 1.6e-7, 1.6e-7])
+"""flown (``flightsim run`` of the written deck) - targeted, per achieve. Measured: 0 in every entry (the targeter's
+residual now comes from its recording run, a forward flight like ``flightsim run``'s, and the two gave the same
+bits); before that, with the residual from the program that carried tangents, radius 2.0e-5 m at E9 and speeds
+5.5e-8 m/s at E5, and this bound is 3x those: two compiled programs may differ in the last bits, which the
+adaptive steps amplify, so a bound at zero would fail on another compiler."""
+
+
+def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundled_cli):
+    """``flightsim target`` converges and writes the deck; ``flightsim run`` of that deck flies to both circles:
+    osculating apsides at t⁺ of E5 and E9 on 185 km and 20 000 km, and the targeted state quantities
+    reproduced."""
+    cli_out = bundled_cli
+    assert cli_out["rc_target"] == 0, cli_out["target_stdout"]
+    assert "status: converged" in cli_out["target_stdout"]
+    assert "max|r|" in cli_out["target_stdout"]
+    assert cli_out["rc_run"] == 0
+    elements = {e["name"]: e["elements_plus"] for e in cli_out["summary"]["events"]}
+    apsides = {name: (elements[name]["apoapsis_altitude"] - h, elements[name]["periapsis_altitude"] - h)
+               for name, h in (("E5", 185.0e3), ("E9", 20.0e6))}
+    print(f"flightsim run of the targeted deck: apsis altitude errors [m] {apsides}")
+    for name, (da, dp) in apsides.items():
+        assert abs(da) < APSIS_BOUND and abs(dp) < APSIS_BOUND, (name, da, dp)
+    res, problem = bundled["res"], bundled["problem"]
+    flown = []
+    for a in problem.achieve:
+        row = cli_out["events"][(a.event, "t+")]
+        r = np.array([float(row[k]) for k in ("r_x", "r_y", "r_z")])
+        v = np.array([float(row[k]) for k in ("v_x", "v_y", "v_z")])
+        flown.append(float(tg.STATE_QUANTITIES[a.quantity](r, v)))
+    gap = np.array(flown) - res.achieved
+    print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}")
+    assert np.all(np.abs(gap) <= REPRODUCED_BOUND), gap
+
+
 # --- sensitivities ----------------------------------------------------------------------------------
 
 
