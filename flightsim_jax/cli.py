@@ -77,21 +77,14 @@ def check_study_sections(spec, program, *, resolve=False) -> list:
         if resolve:
             tg.prepare(spec, problem)
         else:
-            tg.check_varies(spec, problem.vary, "targeting")
-            for i, a in enumerate(problem.achieve):
-                tg.quantity_layout(f"targeting.achieve[{i}]", a.quantity, a.event, a.side, names)
+            tg.check(spec, problem, names)
         lines.append(f"targeting: {len(problem.vary)} varies, {len(problem.achieve)} achieves ({_how(resolve)})")
     if spec.optimization is not None:
         problem = op.problem_from_deck(spec.optimization)
         if resolve:
             op.prepare(spec, problem)
         else:
-            tg.check_varies(spec, problem.vary, "optimization")
-            for i, t in enumerate(problem.objective.terms):
-                tg.quantity_layout(f"optimization.objective.terms[{i}]", t.quantity, t.event, t.side, names)
-            for i, c in enumerate(problem.constraints):
-                op._check_constraint(f"optimization.constraint[{i}]", c)
-                tg.quantity_layout(f"optimization.constraint[{i}]", c.quantity, c.event, c.side, names)
+            op.check(spec, problem, names)
         lines.append(f"optimization: {len(problem.vary)} varies, {len(problem.constraints)} constraints "
                      f"({_how(resolve)})")
     if spec.tracking:

@@ -272,14 +272,13 @@ def _check_constraint(path, c: Constraint):
         raise deck_error(f"{path}.tolerance", f"expected a number > 0, got {c.tolerance!r}")
 
 
-def prepare(spec, problem: OptimizationProblem, program=None) -> Prepared:
-    """Check ``problem`` against the mission and resolve its paths (InputError naming the ``optimization.*`` field;
-    no compile happens here). Without ``program``, the deck is built without its output grid, as for targeting."""
-    import jax.numpy as jnp
-
-    spec, program = tg.build_program(spec, program)
-    names = program.layout.event_names
-    resolution, start, scale, lower, upper = tg.resolve_varies(spec, problem.vary, program, "optimization")
+def check(spec, problem: OptimizationProblem, names) -> list:
+    """Check ``problem`` against the deck (``names``: the mission's event names) without resolving its paths: the
+    varies (:func:`~flightsim_jax.studies.targeting.check_varies`), the objective, each term's and constraint's
+    quantity, event and side, the method and the Jacobian mode. InputError naming the ``optimization.*`` field;
+    returns each term's then each constraint's ``(event slot, side, quantity)``. :func:`prepare` and ``flightsim
+    validate`` both run it."""
+    tg.check_varies(spec, problem.vary, "optimization")
     obj = problem.objective
     if obj.sense not in SENSES:
         raise deck_error("optimization.objective.sense", f"expected one of {list(SENSES)}, got {obj.sense!r}")
@@ -298,6 +297,18 @@ def prepare(spec, problem: OptimizationProblem, program=None) -> Prepared:
         raise deck_error("optimization.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
     if problem.jacobian not in JACOBIANS:
         raise deck_error("optimization.jacobian", f"expected one of {list(JACOBIANS)}, got {problem.jacobian!r}")
+    return layout
+
+
+def prepare(spec, problem: OptimizationProblem, program=None) -> Prepared:
+    """Check ``problem`` against the mission (:func:`check`) and resolve its paths (InputError naming the
+    ``optimization.*`` field; no compile happens here). Without ``program``, the deck is built without its output
+    grid, as for targeting."""
+    import jax.numpy as jnp
+
+    spec, program = tg.build_program(spec, program)
+    layout = check(spec, problem, program.layout.event_names)
+    resolution, start, scale, lower, upper = tg.resolve_varies(spec, problem.vary, program, "optimization")
     mode = tg.choose_mode(problem.jacobian, len(problem.vary), len(layout))
     m = len(layout)
     compiled = tg._Compiled(resolution, jnp.asarray(start), jnp.asarray(scale), jnp.zeros(m), jnp.ones(m),

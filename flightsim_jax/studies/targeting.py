@@ -346,30 +346,36 @@ def choose_mode(jacobian, n, m):
     return jacobian
 
 
-def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
-    """Check ``problem`` against the mission and resolve its paths (InputError naming the deck field; no
-    compile happens here). Without ``program``, the deck is built without its output grid (achieved quantities
-    come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
-    spec, program = build_program(spec, program)
-    names = program.layout.event_names
+def check(spec, problem: TargetingProblem, names) -> list:
+    """Check ``problem`` against the deck (``names``: the mission's event names) without resolving its paths:
+    the varies (:func:`check_varies`), each achieve's quantity, event, side and tolerance, the method and the
+    Jacobian mode. InputError naming the ``targeting.*`` field; returns each achieve's ``(event slot, side,
+    quantity)``. :func:`prepare` and ``flightsim validate`` both run it."""
     if not problem.vary:
         raise deck_error("targeting.vary", "missing (at least one vary)")
     if not problem.achieve:
         raise deck_error("targeting.achieve", "missing (at least one achieve)")
-    resolution, start, scale, lower, upper = resolve_varies(spec, problem.vary, program, "targeting")
-    events, sides, quantities = [], [], []
+    check_varies(spec, problem.vary, "targeting")
+    layout = []
     for i, a in enumerate(problem.achieve):
         path = f"targeting.achieve[{i}]"
-        k, s, q = quantity_layout(path, a.quantity, a.event, a.side, names)
+        layout.append(quantity_layout(path, a.quantity, a.event, a.side, names))
         if not (a.tolerance > 0 and np.isfinite(a.tolerance)):
             raise deck_error(f"{path}.tolerance", f"expected a number > 0, got {a.tolerance!r}")
-        events.append(k)
-        sides.append(s)
-        quantities.append(q)
     if problem.method not in METHODS:
         raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
     if problem.jacobian not in JACOBIANS:
         raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {problem.jacobian!r}")
+    return layout
+
+
+def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
+    """Check ``problem`` against the mission (:func:`check`) and resolve its paths (InputError naming the deck
+    field; no compile happens here). Without ``program``, the deck is built without its output grid (achieved
+    quantities come from the event log), so every targeting run of a mission shares one compiled Jacobian."""
+    spec, program = build_program(spec, program)
+    events, sides, quantities = zip(*check(spec, problem, program.layout.event_names))
+    resolution, start, scale, lower, upper = resolve_varies(spec, problem.vary, program, "targeting")
     mode = choose_mode(problem.jacobian, len(problem.vary), len(problem.achieve))
     compiled = _Compiled(resolution, jnp.asarray(start), jnp.asarray(scale),
                          jnp.asarray([a.desired for a in problem.achieve], dtype=float),
