@@ -201,14 +201,21 @@ compiled programs' primal solves differ in the last bits, which flips accept/rej
 1.2e-9 and 2.7e-9 (first burn), 3.3e-11 (second burn)."""
 
 
-def _forward_reverse_bound(prep):
-    """``(FWD_REV_MARGIN 2 sqrt(n) eps, n)``, ``n`` the accepted steps of ``prep``'s flight at the deck's start."""
+def _recorded_steps(prep, x=None):
+    """The accepted steps of ``prep``'s flight at scaled varies ``x`` (default: the deck's start), flown by the
+    targeter's own recording program (a cache hit after any targeting evaluation)."""
     from flightsim_jax.executive import derivatives
     from flightsim_jax.executive.trajectory import record_steps
 
+    x = jnp.zeros(len(prep.paths)) if x is None else jnp.asarray(x, dtype=float)
     program_of = jax.tree_util.Partial(tg._program_at, program=prep.program, c=prep.compiled)
-    flown, _ = record_steps(derivatives.evaluate_at(program_of, jnp.zeros(len(prep.paths))))
-    steps = int(np.sum(np.maximum(np.asarray(flown.log.steps), 0)))
+    flown, _ = record_steps(derivatives.evaluate_at(program_of, x))
+    return int(np.sum(np.maximum(np.asarray(flown.log.steps), 0)))
+
+
+def _forward_reverse_bound(prep):
+    """``(FWD_REV_MARGIN 2 sqrt(n) eps, n)``, ``n`` the accepted steps of ``prep``'s flight at the deck's start."""
+    steps = _recorded_steps(prep)
     return FWD_REV_MARGIN * 2.0 * math.sqrt(steps) * np.finfo(float).eps, steps
 
 
@@ -232,10 +239,14 @@ def test_forward_and_reverse_jacobians_agree(hohmann, hohmann_reverse):
 
 @pytest.fixture(scope="module")
 def bundled():
-    """The bundled deck's [targeting] section solved in Python (compiles the forward-mode Jacobian)."""
+    """The bundled deck's [targeting] section solved in Python (compiles the forward-mode Jacobian); ``steps``: the
+    accepted steps of the flight at the solution."""
     spec = load_deck(BUNDLED)
     problem = tg.problem_from_deck(spec.targeting)
-    return dict(spec=spec, problem=problem, res=tg.target(spec, problem))
+    prep = tg.prepare(spec, problem)
+    res = tg.solve(prep)
+    x = (res.values - np.asarray(prep.compiled.start)) / np.asarray(prep.compiled.scale)
+    return dict(spec=spec, problem=problem, res=res, steps=_recorded_steps(prep, x))
 
 
 @pytest.fixture(scope="module")
@@ -264,51 +275,90 @@ def bundled_cli(bundled):
                 events=events)
 
 
-ACHIEVED_BOUND = np.array([6e-5, 2e-8, 2e-8, 6e-5, 2e-8, 2e-8])
-"""|achieved - desired| of the bundled targeting, per achieve (radius [m], radial and horizontal velocity [m/s] at
-E5+, then at E9+): 3x the worst measured after 3 Newton iterations (4 evaluations). The radius left by the last
-Newton step is the square of the step before's error, so it moves with last-bit changes of the executive:
-measured 1.8e-6 m at E9 before the executive evaluated t- and t+ in one pass, 1.73e-5 m after (speeds <= 5.8e-9
-m/s both times). The issue asks 1 m and 1 mm/s in at most 10 iterations; the section's tolerances are 0.1 m and
-1e-5 m/s."""
+ROUNDING_MARGIN = 3.0
+"""The margin on ``2 sqrt(n) eps |y|``, the rounding a flight of ``n`` accepted steps leaves in a state quantity of
+size ``|y|`` (the radius, or the orbital speed for a velocity component), as :data:`FWD_REV_MARGIN` argues: each
+step's rounding ~eps relative, independent roundings adding as ``sqrt(n)``, the factor 2 for the two sums being
+compared. ``n`` is the whole flight's (an upper bound for the quantities at E5). Guidance closes the loop on the
+ascent's rounding and the coasts are two-body, so nothing amplifies it by more than the margin here. Measured:
+``flightsim run`` of the written deck against the targeter's recording flight, 9.3e-10 m (one ulp) at E5 and
+3.7e-9 m at E9, against bounds of 2.0e-7 m and 8.0e-7 m. Seen to fail: with the deck's values written to 12
+significant digits, the E9 radius moves 4.9e-5 m."""
+
+
+def _rounding_walk(bundled):
+    """Per achieve [m, m/s]: ``2 sqrt(n) eps |y|``, ``|y|`` the radius for a radius and the speed at that event
+    (from its radial and horizontal velocity achieves) for a velocity component."""
+    problem, achieved = bundled["problem"], bundled["res"].achieved
+    by_key = {(a.event, a.quantity): v for a, v in zip(problem.achieve, achieved)}
+    size = [by_key[(a.event, "radius")] if a.quantity == "radius"
+            else math.hypot(by_key[(a.event, "radial_velocity")], by_key[(a.event, "horizontal_velocity")])
+            for a in problem.achieve]
+    return 2.0 * math.sqrt(bundled["steps"]) * np.finfo(float).eps * np.array(size)
+
+
+def _achieved_bound(bundled):
+    """Per achieve [m, m/s]: NEWTON_MARGIN x (the last Newton step's quadratic remainder + the rounding walk).
+
+    Error model: with the exact Jacobian (of the flight on its recorded steps), a full Newton step ``s_k`` leaves the
+    remainder ``r(x_k + s_k) = 1/2 H[s_k, s_k] + O(|s|^3)``, so in tolerance units ``|r_(k+1)| ~ |r_k| (|s_k| /
+    |s_(k-1)|)^2``: the step before's remainder measures ``H`` along the steps. Below it sits the flight's rounding
+    (:func:`_rounding_walk`), which no step removes. The estimate of ``H`` is a single sample, hence the margin."""
+    res, problem = bundled["res"], bundled["problem"]
+    its = res.iterations
+    assert len(its) >= 3 and res.evaluations == len(its)  # two full Newton steps (no halving) to estimate from
+    tolerance = np.array([a.tolerance for a in problem.achieve])
+    quadratic = np.max(np.abs(its[-2].residual)) * (np.linalg.norm(its[-2].step) / np.linalg.norm(its[-3].step)) ** 2
+    return NEWTON_MARGIN * (quadratic * tolerance + _rounding_walk(bundled))
+
+
+NEWTON_MARGIN = 3.0
+"""On :func:`_achieved_bound`'s estimate, which is normwise in tolerance units: the varies couple the two circles,
+so the last step leaves a remainder of the same order (in tolerances) in every achieve, the largest at the
+estimate and the others below it. Measured on the AMD EPYC after 3 iterations, in two runs of the same deck: the
+estimate 4.6e-4 tolerances against 3.7e-4 and 2.1e-4 reached (the E5 radial velocity); the E9 radius 1.8e-6 m and
+1.9e-6 m (1.9e-5 tolerances, against a rounding walk of 2.7e-7 m over the 513 steps). Seen to fail: with the
+Jacobian scaled by 1.01 (linear convergence) the E9 radius ends 5.9e-4 m out, 13x the bound."""
 
 
 def test_bundled_mission_reaches_both_circles(bundled):
     res, problem = bundled["res"], bundled["problem"]
     errors = res.achieved - np.array([a.desired for a in problem.achieve])
+    bound = _achieved_bound(bundled)
     print(f"bundled mission: {res.message} after {len(res.iterations) - 1} iterations, {res.evaluations} "
-          f"evaluations, compile {res.compile_seconds:.0f} s (load {os.getloadavg()}); achieved - desired: {errors}")
+          f"evaluations, compile {res.compile_seconds:.0f} s (load {os.getloadavg()}); achieved - desired: {errors}; "
+          f"bound {bound} ({bundled['steps']} steps)")
     assert res.converged and len(res.iterations) - 1 <= 10
-    assert np.all(np.abs(errors) <= ACHIEVED_BOUND), errors
+    assert np.all(np.abs(errors) <= bound), (errors, bound)
 
 
-APSIS_BOUND = 1.5e-5
-"""[m] osculating apsis altitudes at t⁺ of E5 and E9 flown by ``flightsim run`` of the targeted deck, against 185 km
-and 20 000 km: 3x the measured worst (3.6e-6 m at E5; 4.8e-6 m at E9; before the Jacobian came from the recorded
-steps: 4.5e-5 m and 2.7e-5 m). The issue asks 1 m."""
-REPRODUCED_BOUND = np.array([6e-5, 1.6e-7, 1.6e-7, 6e-5, 1.6e-7, 1.6e-7])
-"""flown (``flightsim run`` of the written deck) - targeted, per achieve. Measured: 0 in every entry (the targeter's
-residual now comes from its recording run, a forward flight like ``flightsim run``'s, and the two gave the same
-bits); before that, with the residual from the program that carried tangents, radius 2.0e-5 m at E9 and speeds
-5.5e-8 m/s at E5, and this bound is 3x those: two compiled programs may differ in the last bits, which the
-adaptive steps amplify, so a bound at zero would fail on another compiler."""
+def _apsis_bound(bundled, event, delta):
+    """[m] first-order bound on the apsis altitude errors of a near-circular orbit whose state at ``event`` misses
+    the circle of radius R (speed V = sqrt(mu/R)) by ``delta`` = |dr|, |v_r|, |dv_h| (the achieve order), plus the
+    rounding of the elements from the state.
+
+    Linearised two-body orbit: ``da = 2 dr + 2 (R/V) dv_h``; ``e cos nu = r v_h^2/mu - 1 ~ dr/R + 2 dv_h/V`` and
+    ``e sin nu = r v_h v_r/mu ~ v_r/V``; each apsis is ``a (1 -+ e)``, so its error is at most ``|da| + R e <= 3 |dr|
+    + 4 (R/V) |dv_h| + (R/V) |v_r|``. The elements come from the state by ~8 roundings at a condition of ~2 (``2/r -
+    v^2/mu`` cancels to ``1/a``; ``e`` cancels to its small value): ``16 eps R``. No margin: the bound is first-order
+    exact (the neglected terms are O(e^2 R), 1e-19 m here), and one term dominates it, so it is nearly reached
+    (measured at E5: 1.91e-6 m against 2.11e-6 m)."""
+    desired = {a.quantity: a.desired for a in bundled["problem"].achieve if a.event == event}
+    r, v = desired["radius"], desired["horizontal_velocity"]
+    d_r, d_vr, d_vh = delta
+    return 3.0 * d_r + 4.0 * (r / v) * d_vh + (r / v) * d_vr + 16.0 * np.finfo(float).eps * r
 
 
 def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundled_cli):
-    """``flightsim target`` converges and writes the deck; ``flightsim run`` of that deck flies to both circles:
-    osculating apsides at t⁺ of E5 and E9 on 185 km and 20 000 km, and the targeted state quantities
-    reproduced."""
+    """``flightsim target`` converges and writes the deck; ``flightsim run`` of that deck reproduces the targeted
+    state quantities (within :data:`ROUNDING_MARGIN`'s model: two compiled programs may differ in the last bits),
+    and its osculating apsides at t⁺ of E5 and E9 are on 185 km and 20 000 km within what its state's miss of each
+    circle allows (:func:`_apsis_bound`; the miss itself is what the two bounds above hold)."""
     cli_out = bundled_cli
     assert cli_out["rc_target"] == 0, cli_out["target_stdout"]
     assert "status: converged" in cli_out["target_stdout"]
     assert "max|r|" in cli_out["target_stdout"]
     assert cli_out["rc_run"] == 0
-    elements = {e["name"]: e["elements_plus"] for e in cli_out["summary"]["events"]}
-    apsides = {name: (elements[name]["apoapsis_altitude"] - h, elements[name]["periapsis_altitude"] - h)
-               for name, h in (("E5", 185.0e3), ("E9", 20.0e6))}
-    print(f"flightsim run of the targeted deck: apsis altitude errors [m] {apsides}")
-    for name, (da, dp) in apsides.items():
-        assert abs(da) < APSIS_BOUND and abs(dp) < APSIS_BOUND, (name, da, dp)
     res, problem = bundled["res"], bundled["problem"]
     flown = []
     for a in problem.achieve:
@@ -317,8 +367,18 @@ def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundle
         v = np.array([float(row[k]) for k in ("v_x", "v_y", "v_z")])
         flown.append(float(tg.STATE_QUANTITIES[a.quantity](r, v)))
     gap = np.array(flown) - res.achieved
-    print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}")
-    assert np.all(np.abs(gap) <= REPRODUCED_BOUND), gap
+    reproduced_bound = ROUNDING_MARGIN * _rounding_walk(bundled)
+    print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}; bound {reproduced_bound}")
+    assert np.all(np.abs(gap) <= reproduced_bound), (gap, reproduced_bound)
+
+    elements = {e["name"]: e["elements_plus"] for e in cli_out["summary"]["events"]}
+    miss = np.abs(np.array(flown) - np.array([a.desired for a in problem.achieve]))
+    for i, (name, h) in enumerate((("E5", 185.0e3), ("E9", 20.0e6))):
+        da, dp = elements[name]["apoapsis_altitude"] - h, elements[name]["periapsis_altitude"] - h
+        bound = _apsis_bound(bundled, name, miss[3 * i:3 * i + 3])
+        print(f"flightsim run of the targeted deck, {name}: apsis altitude errors [m] {da:.3g}, {dp:.3g}; bound "
+              f"{bound:.3g}")
+        assert abs(da) <= bound and abs(dp) <= bound, (name, da, dp, bound)
 
 
 # --- sensitivities ----------------------------------------------------------------------------------
@@ -339,7 +399,7 @@ def test_sensitivities_of_the_hohmann_deck(hohmann_spec):
     rel = t.jac[0, j] / (2 * v * a * a / MU) - 1
     print(f"{len(paths)} inputs resolved in {t.resolve_seconds:.1f} s ({len(t.skipped)} refused), derivatives "
           f"{t.derivative_seconds:.1f} s; da/d(dv2) vs vis-viva: {rel:.3g}\n" + sens.format_table(t, top=8))
-    assert abs(rel) < SENSITIVITY_RTOL
+    assert abs(rel) <= SENSITIVITY_RTOL
     assert t.jac[1, j] == 0.0
     assert np.all(t.jac[:, paths.index("events.burn1.delta_mass")] == 0.0)
     assert paths[t.ranking()[0]] == "initial.speed"  # a 1 % faster start moves both outputs most
@@ -367,10 +427,13 @@ def test_sensitivities_by_forward_mode_equal_reverse_mode(hohmann_spec, hohmann)
     assert np.all(gap < bound), gap
 
 
-SENSITIVITY_RTOL = 7e-16
+SENSITIVITY_RTOL = 16 * np.finfo(float).eps
 """da/d(second burn) by reverse mode against vis-viva at the flight the derivatives are of (its recorded steps),
-relative: 3x the measured 2.2e-16, one unit in the last place (the burn acts on the final state through the state
-jump alone). Against the adaptive flight's values instead, which differ by the solver tolerance, the gap is
+relative. Error model: the burn acts on the final state through the state jump alone, so both sides are short
+closed-form chains: the reference ``2 v a^2 / mu``, with ``v`` from vis-viva, takes 8 roundings (``2/r``, ``1/a``,
+their difference, ``x mu``, the square root, three products) and the reverse pass through vis-viva and the jump
+about as many, at a condition of 2 (``2/r - 1/a`` cancels to ``1/a`` on the final circle): ``2 x 16 x eps/2``.
+Measured: 2.2e-16. Against the adaptive flight's values instead, which differ by the solver tolerance, the gap is
 1.75e-11."""
 
 
