@@ -2,6 +2,7 @@
 Program leaf it feeds, and ``Resolution.apply`` sets them so that the Program equals what input processing
 builds from the deck with the new values — checked here against ``build_mission`` of the edited deck."""
 
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -13,7 +14,8 @@ import pytest
 from flightsim_jax._checks import InputError
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
-from flightsim_jax.studies.paths import deck_value, resolve, with_deck_value
+from flightsim_jax.studies import paths as paths_module
+from flightsim_jax.studies.paths import deck_value, resolve, resolve_accepted, with_deck_value
 
 PATHS = (
     "events.E1.propulsion.thrust_vac",  # first event: models and table row 0
@@ -107,6 +109,81 @@ def test_apply_differentiates(deck):
     assert jac[0][i_pitch] == pytest.approx(np.pi / 180, rel=1e-14)
     assert jac[1][i_dry] == pytest.approx(1.0, rel=1e-14)  # liftoff mass = sum of the stack
     assert jac[0][i_dry] == 0.0
+
+
+def _element_by_element(spec, paths, monkeypatch):
+    """:func:`resolve` with every element nudged alone (the route it takes when the combined builds cannot decide)."""
+    with monkeypatch.context() as m:
+        m.setattr(paths_module, "_probe_together", lambda *args: None)
+        return resolve(spec, paths)
+
+
+def _entries(res):
+    """``{(leaf, position, path, element): coefficient}`` of a resolution's linear map."""
+    return {(leaf, q, i, e): c for leaf, pos, i, elem, coef in res.linear for q, e, c in zip(pos, elem, coef)}
+
+
+BUNDLED_DISPERSED = tuple(p for d in load_deck(resources.files("flightsim_jax") / "missions/four_stage.toml")
+                          .dispersions for p in d.paths)
+
+
+@pytest.mark.parametrize("paths", [PATHS, BUNDLED_DISPERSED], ids=["paths", "bundled_dispersions"])
+def test_resolving_together_equals_element_by_element(deck, paths, monkeypatch):
+    """The three combined builds find the leaves, coefficients (the same bits: each leaf element fed by one input
+    element moves by the same nudge as alone) and fed leaves, the initial state's included, that one build per
+    element finds, without falling back to it. Seen to fail: with the element a ratio names off by one, no ratio
+    matches and the resolver falls back to one build per element."""
+    spec, _, _ = deck
+    calls = []
+    original = paths_module._probe_linear
+    with monkeypatch.context() as m:
+        m.setattr(paths_module, "_probe_linear", lambda *a: calls.append(a[1]) or original(*a))
+        together = resolve(spec, paths)
+    assert calls == []  # decided by the combined builds
+    alone = _element_by_element(spec, paths, monkeypatch)
+    assert _entries(together) == _entries(alone) and together.fed == alone.fed
+    assert together.feeds_initial_state and together.launch_positions == alone.launch_positions
+
+
+def test_undecided_together_is_resolved_element_by_element(monkeypatch):
+    """Where the combined builds cannot decide (here: input processing refuses the combined nudge, as it would a
+    set of breakpoints the different multiples put out of order), each element is nudged alone, with the same
+    result."""
+    spec = load_deck(resources.files("flightsim_jax") / "missions/four_stage.toml")
+    paths = ("tables.cd_launch.breakpoints", "events.E1.mass.dry_masses[2]")
+    together = resolve(spec, paths)
+    calls = []
+    original, build = paths_module._probe_linear, paths_module._build_like
+    monkeypatch.setattr(paths_module, "_probe_linear", lambda *a: calls.append(a[1]) or original(*a))
+    monkeypatch.setattr(paths_module, "_build_like", lambda *a: None)  # every combined build refused
+    alone = resolve(spec, paths)
+    assert calls == list(paths)
+    assert _entries(together) == _entries(alone) and together.fed == alone.fed
+
+
+@pytest.mark.parametrize("paths", [("tables.cd_launch.values", "tables.cd_launch.values[2]"),
+                                   ("events.E4.propulsion.thrust_vac", "events[3].propulsion.thrust_vac")])
+def test_paths_naming_one_input_twice_are_refused(deck, paths):
+    spec, _, _ = deck
+    with pytest.raises(InputError, match=rf"^{re.escape(paths[1])}: names an input that {re.escape(paths[0])} names"):
+        resolve(spec, paths)
+
+
+def test_resolve_accepted_sorts_out_the_refused_paths():
+    """The sensitivities' route: every numeric input at once, the refused ones (stage indices: integers) found by
+    halving, each with the message of resolving it alone; the accepted ones resolved as one."""
+    from flightsim_jax.studies.sensitivity import numeric_paths
+
+    spec = load_deck(resources.files("flightsim_jax") / "missions/four_stage.toml")
+    paths = numeric_paths(spec)
+    res, skipped = resolve_accepted(spec, paths)
+    refused = [p for p, _ in skipped]
+    assert sorted(refused) == sorted(p for p in paths if p.endswith(".stage"))
+    assert res.paths == tuple(p for p in paths if p not in refused)
+    for path, message in skipped:
+        with pytest.raises(InputError) as err:
+            resolve(spec, [path])
+        assert message == str(err.value) and "expected an integer" in message
 
 
 @pytest.mark.parametrize("path, message", [

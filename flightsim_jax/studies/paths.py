@@ -16,12 +16,20 @@ value. The value must be given in the deck at that place; values are in deck uni
 One input can feed many leaves: the event's row of the data region, later rows where a re-selection
 re-initialises the model from its running values, ``models`` for the first event, the liftoff mass in
 ``y0.m``. Rather than mirror that bookkeeping of input processing, :func:`resolve` asks input processing
-itself: it rebuilds the program with each element nudged and records which leaves moved and by how much.
-It accepts the path only if the map is linear (checked by a second nudge of half the size), and then
-:meth:`Resolution.apply` is exact: ``leaf = leaf_nominal + coefficient * (value - nominal)``. Initial
-conditions feed the initial state and the launch-frame attitude references nonlinearly (geodetic to ECI);
-for those ``apply`` re-derives both with the same traceable functions input processing uses.
-Resolving costs one build per array element plus one per path (~0.3 s each for the bundled deck).
+itself: it rebuilds the program with the inputs nudged and records which leaves moved and by how much.
+It accepts a path only if the map is linear, and then :meth:`Resolution.apply` is exact: ``leaf =
+leaf_nominal + coefficient * (value - nominal)``. The initial state is re-derived instead, with the same
+traceable function input processing uses (:func:`~flightsim_jax.mission.build.initial_state_of`): it is
+fed nonlinearly by the initial conditions (geodetic to ECI), which also feed the launch-frame attitude
+references (re-derived likewise), and it sums several inputs (the liftoff mass, every stage's masses).
+
+Every element of every path is nudged in the same three builds, each element by its own multiple of its
+step (distinct ratios between the first two builds): a leaf element fed by one input element moves in the
+two builds in that element's ratio, which names it, and by the first build's change over the step, which is
+its coefficient; the third build, with other multiples, checks the whole map (linearity and superposition).
+Where that cannot decide (input processing refuses the combined nudge, or a leaf element is fed by several
+inputs), each element is nudged alone instead: one build per array element plus one per path (~0.1 s each
+for the bundled deck), which also names the path at fault.
 """
 
 import dataclasses
@@ -307,11 +315,12 @@ def with_deck_value(spec: MissionSpec, path: str, value) -> MissionSpec:
 class Resolution(eqx.Module):
     """Deck paths resolved to the :class:`Program` leaves they feed; :meth:`apply` sets them.
 
-    ``linear``: per entry ``(leaf, positions, path, elements, coefficients)`` over the flattened program,
-    meaning ``leaf.flat[positions] += coefficients * (value - nominal).flat[elements]``. ``initial``: the
-    deck's ``[initial]`` values as ``(key, value)`` pairs, for re-deriving the initial state;
+    ``linear``: per entry ``(leaf, positions, path, elements, coefficients)`` over the flattened program (the
+    initial state excepted), meaning ``leaf.flat[positions] += coefficients * (value - nominal).flat[elements]``.
+    ``initial``: the deck's ``[initial]`` values as ``(key, value)`` pairs, for re-deriving the initial state;
     ``launch_positions``: ``(leaf, positions, components)`` of the launch-frame attitude references.
-    ``fed``: per path, the program leaves it feeds (key paths, for reading and reports)."""
+    ``fed``: per path, the program leaves it feeds (key paths, for reading and reports); ``feeds_initial_state``:
+    whether any path does (then ``apply`` re-derives it)."""
 
     paths: tuple = eqx.field(static=True)
     nominal: tuple = eqx.field(static=True)  # per path: deck-unit nominal value as a nested tuple / float
@@ -321,6 +330,7 @@ class Resolution(eqx.Module):
     initial: tuple = eqx.field(static=True)
     launch_positions: tuple = eqx.field(static=True)
     fed: tuple = eqx.field(static=True)
+    feeds_initial_state: bool = eqx.field(static=True)
 
     def nominal_values(self) -> tuple:
         """The deck's values, one float array per path."""
@@ -343,7 +353,7 @@ class Resolution(eqx.Module):
             leaf = jnp.asarray(leaves[leaf_index])
             change = jnp.asarray(coefficients) * deltas[path_index][np.asarray(elements)]
             leaves[leaf_index] = leaf.reshape(-1).at[np.asarray(positions)].add(change).reshape(leaf.shape)
-        if not self.initial_paths:
+        if not self.feeds_initial_state:
             return jax.tree_util.tree_unflatten(treedef, leaves)
         nominal_initial = dict(self.initial)
         varied_initial = dict(nominal_initial)
@@ -361,9 +371,8 @@ class Resolution(eqx.Module):
                 leaves[leaf_index] = leaf.reshape(-1).at[np.asarray(positions)].add(
                     dq[np.asarray(components)]).reshape(leaf.shape)
             program_now = jax.tree_util.tree_unflatten(treedef, leaves)
-        models = program_now.models
-        y_varied = initial_state_of(varied_initial, models)
-        y_nominal = initial_state_of(nominal_initial, models)
+        y_varied = initial_state_of(varied_initial, program_now.models)
+        y_nominal = initial_state_of(nominal_initial, program.models)  # = y0 up to rounding: take the difference
         y0 = jax.tree.map(lambda y, a, b: y + (a - b), program_now.y0, y_varied, y_nominal)
         return eqx.tree_at(lambda p: p.y0, program_now, y0)
 
@@ -416,19 +425,17 @@ def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = N
     """Resolve deck ``paths`` to the leaves of ``build_mission(spec)`` they feed (see the module docstring).
 
     Raises :class:`InputError` naming the path for a path that does not exist, is not given in the deck,
-    is static, feeds an integer field, or feeds the program nonlinearly (outside the initial conditions).
+    is static, feeds an integer field, or feeds the program nonlinearly (outside the initial state).
     ``program``, if given, must have the structure of ``build_mission(spec)`` (it is the one ``apply`` will
     be used on)."""
     paths = tuple(paths)
-    for i, p in enumerate(paths):
-        if p in paths[:i]:
-            raise deck_error(p, "given twice")
+    _check_distinct(spec, paths)
     nominal = [deck_value(spec, p) for p in paths]
     base, keys, treedef, base_program = _leaves(spec)
     if program is not None and jax.tree_util.tree_structure(program) != treedef:
         raise ValueError("resolve: the program given does not have the structure of build_mission(spec)")
     y0_leaves = {i for i, k in enumerate(keys) if k.startswith(".y0")}
-    linear, launch, initial_paths, fed = [], [], [], []
+    launch, initial_paths, fed = [], [], [()] * len(paths)
     for i, (path, v0) in enumerate(zip(paths, nominal)):
         if path.startswith("initial."):
             flat0 = v0.reshape(-1)
@@ -436,18 +443,194 @@ def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = N
             initial_paths.append(i)
             launch_i = _probe_initial(spec, path, v0, steps, base, keys, treedef, y0_leaves, base_program.models.earth)
             launch.extend(launch_i)
-            fed.append(tuple(sorted({".y0"} | {keys[j] for j, _, _ in launch_i})))
-            continue
-        entries = _probe_linear(spec, path, v0, base, keys, treedef)
-        linear.extend((leaf, pos, i, elem, coef) for leaf, pos, elem, coef in entries)
-        fed.append(tuple(sorted({keys[leaf] for leaf, _, _, _ in entries})))
-        if not entries:
-            raise deck_error(path, "feeds nothing in the program (the value is overridden before it is used)")
+            fed[i] = tuple(sorted({".y0"} | {keys[j] for j, _, _ in launch_i}))
+    linear_paths = [i for i in range(len(paths)) if i not in initial_paths]
+    items = [(paths[i], nominal[i]) for i in linear_paths]
+    entries = _probe_together(spec, items, base, keys, treedef, y0_leaves)
+    if entries is None:  # undecided together: each element alone, which also names the path at fault
+        entries = [_probe_linear(spec, path, v0, base, keys, treedef) for path, v0 in items]
+    linear = []
+    for i, path_entries in zip(linear_paths, entries):
+        if not path_entries:
+            raise deck_error(paths[i], "feeds nothing in the program (the value is overridden before it is used)")
+        fed[i] = tuple(sorted({keys[leaf] for leaf, _, _, _ in path_entries}))
+        linear.extend((leaf, pos, i, elem, coef) for leaf, pos, elem, coef in path_entries if leaf not in y0_leaves)
     return Resolution(
         paths=paths, nominal=tuple(_frozen(v.tolist()) for v in nominal), shapes=tuple(v.shape for v in nominal),
         linear=tuple(linear), initial_paths=tuple(initial_paths),
         initial=tuple((k, _frozen(v)) for k, v in spec.initial.items()), launch_positions=tuple(launch),
-        fed=tuple(fed))
+        fed=tuple(fed), feeds_initial_state=any(k.startswith(".y0") for f in fed for k in f))
+
+
+def _check_distinct(spec, paths):
+    """Refuse two paths that name the same input element (``events.E4...`` and ``events[3]...``, or a whole value
+    and one of its elements): their changes would both be applied to the leaves it feeds."""
+    seen = {}
+    for p in paths:
+        w = _locate(spec, p)
+        for q, v in seen.items():
+            if (v.kind, v.keys) == (w.kind, w.keys) and (v.index is None or w.index is None or v.index == w.index):
+                raise deck_error(p, "given twice" if p == q else f"names an input that {q} names too")
+        seen[p] = w
+
+
+def resolve_accepted(spec: MissionSpec, paths: Sequence[str], program: Program | None = None):
+    """``(Resolution of the paths input processing accepts, [(path, reason) for the others])``, the accepted in the
+    order given. The paths are nudged together first and the refused ones found by halving the groups that
+    input processing refuses (the reason is :func:`resolve`'s of the path alone)."""
+    base = _leaves(spec)
+    skipped = []
+
+    def screen(group):
+        if not group or _accepted_together(spec, group, base):
+            return list(group)
+        if len(group) == 1:
+            try:
+                resolve(spec, group, program)
+                return list(group)
+            except InputError as err:
+                skipped.append((group[0], str(err)))
+                return []
+        half = len(group) // 2
+        return screen(group[:half]) + screen(group[half:])
+
+    good = screen(list(paths))
+    while good:
+        try:
+            return resolve(spec, good, program), skipped
+        except InputError as err:  # accepted as a value, refused as an input (nonlinear, feeding nothing)
+            if err.field not in good:
+                raise
+            skipped.append((err.field, str(err)))
+            good.remove(err.field)
+    raise InputError("no numeric deck input could be resolved")
+
+
+def _steps_of(path, v0):
+    """The nudge of each element of ``path`` (flat): the largest of :data:`_STEPS` (relative; :data:`_INITIAL_STEP`
+    for an initial condition), of the element's magnitude or 1 where it is 0."""
+    flat0 = v0.reshape(-1)
+    step = _INITIAL_STEP if path.startswith("initial.") else _STEPS[0]
+    return step * np.where(flat0 != 0.0, np.abs(flat0), 1.0)
+
+
+def _nudged(spec, items, weights):
+    """``spec`` with every element of ``items`` (``(path, nominal)``) at ``nominal + weight * step``, and the
+    changes made (flat, in ``items`` order)."""
+    moved, start = [], 0
+    for path, v0 in items:
+        flat0 = v0.reshape(-1)
+        value = flat0 + weights[start:start + flat0.size] * _steps_of(path, v0)
+        spec = with_deck_value(spec, path, value.reshape(v0.shape))
+        moved.append(value - flat0)
+        start += flat0.size
+    return spec, np.concatenate(moved) if moved else np.zeros(0)
+
+
+def _build_like(spec, keys, treedef, base):
+    """The leaves of ``spec``'s program, or None where input processing refuses it, its structure differs from
+    ``treedef``'s, or a non-float leaf differs from ``base``."""
+    try:
+        leaves, _, probe_treedef, _ = _leaves(spec)
+    except InputError:
+        return None
+    if probe_treedef != treedef or any(a.shape != b.shape for a, b in zip(base, leaves)):
+        return None
+    if any(a.dtype.kind not in "fc" and not np.array_equal(a, b) for a, b in zip(base, leaves)):
+        return None
+    return leaves
+
+
+def _accepted_together(spec, paths, base) -> bool:
+    """Whether input processing accepts every path of ``paths`` nudged at once, with the program's structure."""
+    leaves, keys, treedef, _ = base
+    try:
+        items = [(p, deck_value(spec, p)) for p in paths]
+        nudged, _ = _nudged(spec, items, np.ones(sum(v.size for _, v in items)))
+    except InputError:
+        return False
+    return _build_like(nudged, keys, treedef, leaves) is not None
+
+
+def _probe_together(spec, items, base, keys, treedef, y0_leaves):
+    """Per item ``(path, nominal)``, the entries ``(leaf, positions, elements, coefficients)`` of
+    :func:`_probe_linear`, from three builds with every element nudged (module docstring); the initial state's
+    leaves are named where an item feeds them, without coefficients. None where the three builds cannot decide."""
+    sizes = [v0.size for _, v0 in items]
+    m = sum(sizes)
+    if m == 0:
+        return []
+    ratio = 1.0 - (np.arange(m) + 1.0) / (2.0 * (m + 1))  # distinct, in (1/2, 1)
+    weights = (np.ones(m), ratio, 0.5 * ratio[::-1])
+    probes = []
+    for w in weights:
+        try:
+            nudged, moved = _nudged(spec, items, w)
+        except InputError:
+            return None
+        leaves = _build_like(nudged, keys, treedef, base)
+        if leaves is None:
+            return None
+        probes.append((leaves, moved))
+    (la, moved_a), (lb, moved_b), (lc, moved_c) = probes
+    owner = np.repeat(np.arange(len(items)), sizes)
+    element = np.concatenate([np.arange(n) for n in sizes])
+    per_item = [{} for _ in items]
+    for leaf, (a, pa, pb, pc) in enumerate(zip(base, la, lb, lc)):
+        if leaf in y0_leaves or a.dtype.kind not in "fc":
+            continue
+        a, da, db, dc = a.reshape(-1), (pa - a).reshape(-1), (pb - a).reshape(-1), (pc - a).reshape(-1)
+        pos = np.flatnonzero(da != 0.0)
+        if np.any((da == 0.0) & ((db != 0.0) | (dc != 0.0))):
+            return None
+        if not pos.size:
+            continue
+        found = db[pos] / da[pos]
+        j = np.clip(np.rint((1.0 - found) * 2.0 * (m + 1) - 1.0).astype(int), 0, m - 1)
+        if np.any(np.abs(found - ratio[j]) > 1e-6):
+            return None  # a leaf element fed by several input elements
+        coef = da[pos] / moved_a[j]
+        predicted = a[pos] + coef * moved_c[j]
+        actual = pc.reshape(-1)[pos]
+        tolerance = 1e-9 * np.abs(predicted - a[pos]) + 16 * np.finfo(float).eps * np.maximum(np.abs(a[pos]),
+                                                                                              np.abs(actual))
+        if np.any(np.abs(actual - predicted) > tolerance):
+            return None  # not linear, or not a sum of each element's effect: decided element by element
+        for k in np.unique(owner[j]):
+            sel = owner[j] == k
+            per_item[k][leaf] = (tuple(pos[sel].tolist()), tuple(element[j][sel].tolist()), tuple(coef[sel].tolist()))
+    entries = [[(leaf, *per_item[k][leaf]) for leaf in sorted(per_item[k])] for k in range(len(items))]
+    for k, y0_keys in enumerate(_initial_state_fed(spec.initial, entries, base, keys, treedef, y0_leaves)):
+        entries[k].extend((leaf, (), (), ()) for leaf in y0_keys)
+        entries[k].sort(key=lambda entry: entry[0])
+    return entries
+
+
+def _initial_state_fed(initial, entries, base, keys, treedef, y0_leaves):
+    """Per item, the initial-state leaves it feeds through the first event's models (the liftoff mass of the mass
+    model; the Earth model): the initial state re-derived from ``initial`` and the models with a unit change of
+    each of the item's elements, every item at once under ``vmap``, against the unchanged models in the same
+    batch (row 0)."""
+    models_leaves = {i for i, k in enumerate(keys) if k.startswith(".models.")}
+    candidates = [k for k, e in enumerate(entries) if any(leaf in models_leaves for leaf, *_ in e)]
+    if not candidates:
+        return [() for _ in entries]
+    stacked = [np.repeat(x[None], len(candidates) + 1, axis=0) for x in base]
+    for row, k in enumerate(candidates, start=1):
+        for leaf, pos, _, coef in entries[k]:
+            if leaf in models_leaves:
+                flat = stacked[leaf][row].reshape(-1)
+                np.add.at(flat, np.asarray(pos), np.asarray(coef))
+                stacked[leaf][row] = flat.reshape(base[leaf].shape)
+    programs = jax.tree_util.tree_unflatten(treedef, stacked)
+    y0 = jax.tree.leaves(jax.vmap(lambda p: initial_state_of(initial, p.models))(programs))
+    y0_order = sorted(y0_leaves)
+    if len(y0) != len(y0_order):
+        raise AssertionError("the re-derived initial state has another structure than the program's")
+    out = [() for _ in entries]
+    for row, k in enumerate(candidates, start=1):
+        out[k] = tuple(i for i, y in zip(y0_order, y0) if np.any(np.asarray(y[row]) != np.asarray(y[0])))
+    return out
 
 
 def _probe_linear(spec, path, v0, base, keys, treedef):

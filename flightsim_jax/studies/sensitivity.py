@@ -22,6 +22,7 @@ from .._checks import InputError, deck_error, did_you_mean
 from ..executive import derivatives
 from ..executive.trajectory import record_steps
 from . import targeting as tg
+from .paths import resolve_accepted
 
 DEFAULT_OUTPUTS = ("apoapsis_altitude@end", "periapsis_altitude@end")
 
@@ -82,7 +83,7 @@ class SensitivityTable:
     output_values: np.ndarray
     jac: np.ndarray
     skipped: list
-    resolve_seconds: float  # probing each path alone (to list the refused ones), then resolving all together
+    resolve_seconds: float  # resolving the paths (paths.resolve_accepted: the refused ones sorted out)
     derivative_seconds: float
     linearized_values: np.ndarray
 
@@ -145,17 +146,8 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
             raise deck_error(f"--of[{i}]", f"unknown event {a.event!r} (events: {list(names)} or 'end')")
     paths = numeric_paths(spec) if paths is None else list(paths)
     t0 = time.perf_counter()
-    good, skipped = [], []
-    for p in paths:  # alone first, so that a refused path does not stop the rest; then together (a leaf may be
-        # fed by several paths, e.g. the liftoff mass by every stage mass, so resolutions cannot be chained)
-        try:
-            tg.resolve(spec, [p], program)
-            good.append(p)
-        except InputError as err:
-            skipped.append((p, str(err)))
-    if not good:
-        raise InputError("no numeric deck input could be resolved")
-    resolution = tg.resolve(spec, good, program)
+    resolution, skipped = resolve_accepted(spec, paths, program)
+    good = resolution.paths
     resolve_s = time.perf_counter() - t0
     if progress:
         progress(f"{len(good)} inputs resolved ({len(skipped)} refused) in {resolve_s:.1f} s; "
