@@ -112,7 +112,9 @@ def pytest_collection_modifyitems(session, config, items):
 @pytest.fixture
 def nothing_compiles(monkeypatch):
     """Fails the test if the trajectory executive is reached: for bad-input tests of the studies, whose errors must
-    come before any compile (the executive's ``_run`` and targeting's own reference to ``run_mission``)."""
+    come before any compile (the executive's ``_run``, targeting's own reference to ``run_mission``, and the export
+    cache, whose programs run without tracing the executive)."""
+    from flightsim_jax import _export_cache
     from flightsim_jax.executive import trajectory
     from flightsim_jax.studies import targeting
 
@@ -121,3 +123,4 @@ def nothing_compiles(monkeypatch):
 
     monkeypatch.setattr(trajectory, "_run", refuse)
     monkeypatch.setattr(targeting, "run_mission", refuse)
+    monkeypatch.setattr(_export_cache, "_entry", refuse)  # a program loaded from the export cache runs untraced

@@ -349,7 +349,7 @@ def run_mission(program: Program, progress=None, *, adjoint: diffrax.AbstractAdj
     differences (:class:`StepRecord`); the flight differs from the adaptive one by the solver's tolerance.
     """
     require_float64()
-    return _run(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint(), steps)[0]
+    return _RUN(program, progress, adjoint or diffrax.RecursiveCheckpointAdjoint(), steps)[0]
 
 
 def record_steps(program: Program) -> tuple[MissionResult, StepRecord]:
@@ -493,6 +493,9 @@ def _run(program: Program, progress, adjoint, steps=None, log_models=False):
 _RECORD = traced_once("trajectory.record_steps", _run)
 """:func:`record_steps`'s flight, traced once per mission structure across processes while a compilation cache is on
 (:mod:`flightsim_jax._export_cache`)."""
+_RUN = traced_once("trajectory.run_mission", lambda *args: _run(*args))
+""":func:`run_mission`'s flight, likewise (a flight with a progress callback is not exported: it is traced every
+time). ``_run`` is looked up at each call, so that a test can stand in for the executive."""
 
 
 def _history_outputs(program: Program, states, owner, phase_models):

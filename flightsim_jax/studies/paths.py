@@ -609,27 +609,29 @@ def _probe_together(spec, items, base, keys, treedef, y0_leaves):
 def _initial_state_fed(initial, entries, base, keys, treedef, y0_leaves):
     """Per item, the initial-state leaves it feeds through the first event's models (the liftoff mass of the mass
     model; the Earth model): the initial state re-derived from ``initial`` and the models with a unit change of
-    each of the item's elements, every item at once under ``vmap``, against the unchanged models in the same
-    batch (row 0)."""
+    each of the item's elements, against the unchanged models."""
     models_leaves = {i for i, k in enumerate(keys) if k.startswith(".models.")}
-    candidates = [k for k, e in enumerate(entries) if any(leaf in models_leaves for leaf, *_ in e)]
-    if not candidates:
-        return [() for _ in entries]
-    stacked = [np.repeat(x[None], len(candidates) + 1, axis=0) for x in base]
-    for row, k in enumerate(candidates, start=1):
-        for leaf, pos, _, coef in entries[k]:
-            if leaf in models_leaves:
-                flat = stacked[leaf][row].reshape(-1)
-                np.add.at(flat, np.asarray(pos), np.asarray(coef))
-                stacked[leaf][row] = flat.reshape(base[leaf].shape)
-    programs = jax.tree_util.tree_unflatten(treedef, stacked)
-    y0 = jax.tree.leaves(jax.vmap(lambda p: initial_state_of(initial, p.models))(programs))
     y0_order = sorted(y0_leaves)
-    if len(y0) != len(y0_order):
-        raise AssertionError("the re-derived initial state has another structure than the program's")
-    out = [() for _ in entries]
-    for row, k in enumerate(candidates, start=1):
-        out[k] = tuple(i for i, y in zip(y0_order, y0) if np.any(np.asarray(y[row]) != np.asarray(y[0])))
+
+    def y0_of(leaves):
+        y0 = jax.tree.leaves(initial_state_of(initial, jax.tree_util.tree_unflatten(treedef, leaves).models))
+        if len(y0) != len(y0_order):
+            raise AssertionError("the re-derived initial state has another structure than the program's")
+        return [np.asarray(y) for y in y0]
+
+    out, reference = [], None
+    for item in entries:
+        changed = {leaf: (pos, coef) for leaf, pos, _, coef in item if leaf in models_leaves}
+        if not changed:
+            out.append(())
+            continue
+        reference = y0_of(base) if reference is None else reference  # the same arithmetic as each item's
+        leaves = list(base)
+        for leaf, (pos, coef) in changed.items():
+            flat = base[leaf].reshape(-1).copy()
+            np.add.at(flat, np.asarray(pos), np.asarray(coef))
+            leaves[leaf] = flat.reshape(base[leaf].shape)
+        out.append(tuple(i for i, y, r in zip(y0_order, y0_of(leaves), reference) if np.any(y != r)))
     return out
 
 
