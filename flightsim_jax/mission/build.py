@@ -23,6 +23,7 @@ from ..dynamics.state import State, initial_state
 from ..dynamics.vector_field import SLOTS, Models
 from ..gnc._base import is_sampled_class
 from ..environment.earth import q_ecef_ned, q_eci_ecef
+from ..environment.epoch import earth_angle_at_epoch, parse_epoch
 from ..executive.phase import available_quantities, check_quantity
 from ..executive.program import SOLVERS, Layout, Program
 from ..executive.sampled import initial_discrete
@@ -32,7 +33,7 @@ from ..tracking.deck import radar_from_deck, table_output_names
 from . import _sequencing as seq
 from .criteria import DIRECTIONS
 from .quantities import ANGULAR_RATE_EXTRA
-from .spec import EVENT_CLASSES, MissionSpec
+from .spec import EVENT_CLASSES, MissionSpec, SlotInput
 
 ANGLE_SUFFIX = "_deg"
 FROM_EVENT = {"time": 1, "event_attitude": 2, "event_velocity": 3}
@@ -43,10 +44,13 @@ time; an attitude reference ``q_eci_ref = "event_attitude"`` takes the acting at
 DELTA_V_FRAMES = ("vnb", "eci")
 INITIAL = {"latitude_deg": "latitude", "longitude_deg": "number", "altitude_m": "number", "mass_kg": "positive",
            "velocity_ned": 3, "speed": "non-negative", "flight_path_angle_deg": "number", "heading_deg": "number",
-           "euler_deg": 3, "body_rates_deg_s": 3, "body_rates_relative_to": ("earth", "eci"), "t0": "number"}
-"""The ``[initial]`` keys (:func:`flightsim_jax.dynamics.state.initial_state`'s keywords, and ``t0`` [s]) and what
-each must be: a number (finite; "latitude": within [-90, 90] deg), a vector of that many numbers, or one of the
-names given."""
+           "euler_deg": 3, "body_rates_deg_s": 3, "body_rates_relative_to": ("earth", "eci"), "t0": "number",
+           "epoch": "epoch"}
+"""The ``[initial]`` keys (:func:`flightsim_jax.dynamics.state.initial_state`'s keywords, ``t0`` [s] and ``epoch``,
+the UTC date of ``t0``: :mod:`flightsim_jax.environment.epoch`) and what each must be: a number (finite;
+"latitude": within [-90, 90] deg), a vector of that many numbers, one of the names given, or a date."""
+NOT_STATE = ("t0", "epoch")
+"""``[initial]`` keys that are not :func:`~flightsim_jax.dynamics.state.initial_state`'s keywords."""
 INITIAL_REQUIRED = ("latitude_deg", "longitude_deg", "altitude_m")
 INITIAL_SPEED = ("speed", "flight_path_angle_deg", "heading_deg")
 
@@ -189,6 +193,8 @@ def _check_initial(ini):
             _numbers(path, value, shape=(kind,))
         elif isinstance(kind, tuple):
             _string(path, value, kind, "frame")
+        elif kind == "epoch":
+            parse_epoch(path, value)
         elif kind == "latitude":
             if not (-90.0 <= _number(path, value) <= 90.0):
                 raise deck_error(path, f"expected a latitude within [-90, 90] deg, got {value!r}")
@@ -365,6 +371,7 @@ def build_mission(spec: MissionSpec) -> Program:
     structure = _event_sequence(events)
     names = [e.name for e in events]
     _check_plain_fields(spec, names)
+    events = _dated_earth(spec, events)
     t0 = float(spec.initial.get("t0", 0.0))
     radar = _tracking(spec, events, t0)
     tables = _shared_tables(spec)
@@ -601,6 +608,31 @@ def _output_grid(spec, t0):
     return np.arange(t0, spec.solver.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
 
 
+def _dated_earth(spec, events):
+    """``events`` with the first event's Earth model turned to the epoch's Earth rotation angle, where ``[initial]``
+    gives an epoch: ``theta0 = ERA(epoch) - omega t0``, so that the angle is ERA(epoch) at ``t0``. An Earth model
+    given its own ``theta0`` then is refused (one orientation of ECEF)."""
+    if "epoch" not in spec.initial:
+        return events
+    for k, e in enumerate(events):
+        earth_in = e.inputs.get("earth")
+        given = [key for key in (earth_in.params if earth_in is not None else {}) if key in ("theta0", "theta0_deg")]
+        if given:
+            raise deck_error(f"events[{k}] ({e.name}).earth.{given[0]}", "the Earth's rotation angle comes from "
+                             "initial.epoch here: give one or the other")
+    first = events[0]
+    earth_in = first.inputs.get("earth")
+    name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
+    path = f"events[0] ({first.name}).earth"
+    cls = _model_class(path, "earth", name)
+    given = {} if earth_in is None else earth_in.params
+    omega = float(_instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given).omega)
+    theta0 = earth_angle_at_epoch("initial.epoch", spec.initial["epoch"]) - omega * float(spec.initial.get("t0", 0.0))
+    dated = (SlotInput(None, {"theta0": theta0}) if earth_in is None
+             else dataclasses.replace(earth_in, params={**given, "theta0": theta0}))
+    return [dataclasses.replace(first, inputs={**first.inputs, "earth": dated}), *events[1:]]
+
+
 def _launch_frame(spec, events):
     """q_eci_ned of the launch site at the initial epoch (the default attitude reference)."""
     earth_in = events[0].inputs.get("earth")
@@ -630,7 +662,8 @@ def initial_state_of(initial: dict, models0):
     """The initial :class:`State` from the ``[initial]`` values (deck units) and the models in force after the
     first event's t⁰ (the Earth model; the mass model's liftoff mass when ``mass_kg`` is not given). Traceable
     in the numeric values, so that a study can re-derive the state of dispersed initial conditions."""
-    kwargs = {key: tuple(value) if isinstance(value, list) else value for key, value in initial.items() if key != "t0"}
+    kwargs = {key: tuple(value) if isinstance(value, list) else value for key, value in initial.items()
+              if key not in NOT_STATE}
     if "mass_kg" not in kwargs:
         kwargs["mass_kg"] = models0.mass.liftoff_mass()
     kwargs["extras"] = {ANGULAR_RATE_EXTRA: 0.0}
