@@ -190,3 +190,66 @@ def test_readme_planes_example_runs_as_printed(monkeypatch):
     inertial = math.degrees(float(planes.inertial_azimuth(names["lat"], math.radians(51.6))))
     assert 44.0 < inertial < 45.0 and inertial - 3.0 < math.degrees(float(names["azimuth"])) < inertial
     assert 2 <= len(names["windows"]) <= 3 and {p for _, p in names["windows"]} == {"ascending", "descending"}
+
+
+# --- the deck's [plane] section -------------------------------------------------------------------------
+
+BUNDLED_TEXT = (resources.files("flightsim_jax") / "missions/four_stage.toml").read_text()
+PLANE = '\n[plane]\ninclination_deg = 51.6\npass = "ascending"\ninsertion_speed = 7793.1\n'
+"""The ISS plane on its ascending pass over the bundled deck's Cape Canaveral site."""
+
+
+def _deck(initial_extra="", guidance_extra="", plane=PLANE, heading='"plane.launch_azimuth_deg"'):
+    """The bundled deck with its first heading from the plane, ``initial_extra`` lines in [initial], the
+    stage-2 ascent guidance (E3) given ``guidance_extra`` lines, and ``plane`` appended."""
+    import tomllib
+
+    from flightsim_jax.mission.deck import parse_deck
+
+    text = BUNDLED_TEXT.replace("euler_deg = [0.0, 90.0, 90.0]", f"euler_deg = [0.0, 90.0, {heading}]\n{initial_extra}")
+    text = text.replace('model = "ascent" ', f'{guidance_extra}\nmodel = "ascent" ', 1)
+    return parse_deck(tomllib.loads(text + plane))
+
+
+def test_deck_values_named_after_the_plane():
+    """The launch heading and the stage-2 guidance's target plane taken from [plane] at a dated epoch: the heading
+    is :func:`launch_azimuth`'s, and the guidance's plane (its ECI normal) contains the launch site at t0 on its
+    ascending pass. Seen to fail: with the other pass's RAAN (a plane through the site too) the pass check fails."""
+    from flightsim_jax.mission.build import dated_with_plane
+
+    spec = _deck('epoch = "2027-03-01T14:30:00Z"', 'target_inclination_deg = "plane.inclination_deg"\n'
+                 'target_raan_deg = "plane.raan_deg"')
+    resolved = dated_with_plane(spec)
+    program = build_mission(spec)
+    earth = program.models.earth
+    phi, lam, rho = (float(x) for x in _site(28.562, -80.577))
+    want = math.degrees(float(planes.launch_azimuth(phi, math.radians(51.6), 7793.1, float(earth.omega) * rho)))
+    assert resolved.initial["euler_deg"][2] == pytest.approx(want, abs=1e-12)
+    k3 = program.layout.event_names.index("E3")
+    guidance = program.table.guidance
+    (ascent,) = [c for c in guidance.candidates if hasattr(c, "target_raan")]
+    n = np.asarray(orbit_normal(ascent.target_inclination[k3], ascent.target_raan[k3]))
+    r = np.asarray(program.y0.r)
+    assert float(ascent.target_inclination[k3]) == pytest.approx(math.radians(51.6), abs=1e-15)
+    r_hat = r / np.linalg.norm(r)
+    assert abs(n @ r_hat) < 1e-15
+    east = np.cross([0.0, 0.0, 1.0], r_hat)
+    assert np.cross(r_hat, east) @ np.cross(n, r_hat) > 0.0  # prograde along the plane is northbound: ascending
+
+
+@pytest.mark.parametrize("kwargs, field, message", [
+    (dict(plane=PLANE + "raan_deg = 211.0\n"), r"plane\.raan_deg", "give initial.epoch"),
+    (dict(plane=PLANE.replace("51.6", "20.0")), r"plane\.inclination_deg", "never passes over the launch site"),
+    (dict(plane=""), r"initial\.euler_deg\[2\]", r"no \[plane\] section"),
+    (dict(heading='"plane.launch_azimuth"'), r"initial\.euler_deg\[2\]", "did you mean 'plane.launch_azimuth_deg'"),
+    (dict(guidance_extra='steer_plane = "plane.raan_deg"'), r"events\[2\] \(E3\)\.guidance\.steer_plane",
+     "give it to a \\*_deg key"),
+    (dict(plane=PLANE.replace("insertion_speed = 7793.1\n", "")), r"initial\.euler_deg\[2\]",
+     "needs plane.insertion_speed"),
+    (dict(plane=PLANE.replace('pass = "ascending"', 'pass = "north"')), r"plane\.pass", "expected one of"),
+    (dict(plane=PLANE.replace("inclination_deg", "inclinaton_deg")), r"plane\.inclinaton_deg",
+     "did you mean 'inclination_deg'"),
+])
+def test_bad_plane_inputs_are_refused_naming_the_field(kwargs, field, message, nothing_compiles):
+    with pytest.raises(InputError, match=rf"^{field}: .*{message}"):
+        build_mission(_deck(**kwargs))

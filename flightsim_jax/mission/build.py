@@ -33,6 +33,7 @@ from ..tracking.deck import radar_from_deck, table_output_names
 from . import _sequencing as seq
 from .criteria import DIRECTIONS
 from .quantities import ANGULAR_RATE_EXTRA
+from .plane import with_plane_values
 from .spec import EVENT_CLASSES, MissionSpec, SlotInput
 
 ANGLE_SUFFIX = "_deg"
@@ -367,11 +368,11 @@ def build_mission(spec: MissionSpec) -> Program:
     region (tables stacked over events with masks); the initial state; the criteria; the state jumps; the solver
     settings and the output grid.
     """
+    structure = _event_sequence(list(spec.events))
+    names = [e.name for e in spec.events]
+    spec = dated_with_plane(spec)
     events = list(spec.events)
-    structure = _event_sequence(events)
-    names = [e.name for e in events]
     _check_plain_fields(spec, names)
-    events = _dated_earth(spec, events)
     t0 = float(spec.initial.get("t0", 0.0))
     radar = _tracking(spec, events, t0)
     tables = _shared_tables(spec)
@@ -608,6 +609,15 @@ def _output_grid(spec, t0):
     return np.arange(t0, spec.solver.t_max, spec.output.dt) if spec.output.dt > 0 else np.zeros(0)
 
 
+def dated_with_plane(spec: MissionSpec) -> MissionSpec:
+    """``spec`` as input processing reads it: the first event's Earth model turned to ``initial.epoch``'s Earth
+    rotation angle (:func:`_dated_earth`), and the values that name the ``[plane]`` put in
+    (:func:`flightsim_jax.mission.plane.with_plane_values`). Unchanged for a deck with neither."""
+    events = _dated_earth(spec, list(spec.events))
+    spec = dataclasses.replace(spec, events=tuple(events))
+    return with_plane_values(spec, lambda: _first_earth(events))
+
+
 def _dated_earth(spec, events):
     """``events`` with the first event's Earth model turned to the epoch's Earth rotation angle, where ``[initial]``
     gives an epoch: ``theta0 = ERA(epoch) - omega t0``, so that the angle is ERA(epoch) at ``t0``. An Earth model
@@ -620,28 +630,28 @@ def _dated_earth(spec, events):
         if given:
             raise deck_error(f"events[{k}] ({e.name}).earth.{given[0]}", "the Earth's rotation angle comes from "
                              "initial.epoch here: give one or the other")
-    first = events[0]
-    earth_in = first.inputs.get("earth")
-    name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
-    path = f"events[0] ({first.name}).earth"
-    cls = _model_class(path, "earth", name)
-    given = {} if earth_in is None else earth_in.params
-    omega = float(_instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given).omega)
-    theta0 = earth_angle_at_epoch("initial.epoch", spec.initial["epoch"]) - omega * float(spec.initial.get("t0", 0.0))
+    omega = float(_first_earth(events).omega)
+    t0 = _number("initial.t0", spec.initial.get("t0", 0.0))
+    theta0 = earth_angle_at_epoch("initial.epoch", spec.initial["epoch"]) - omega * t0
+    earth_in = events[0].inputs.get("earth")
     dated = (SlotInput(None, {"theta0": theta0}) if earth_in is None
-             else dataclasses.replace(earth_in, params={**given, "theta0": theta0}))
-    return [dataclasses.replace(first, inputs={**first.inputs, "earth": dated}), *events[1:]]
+             else dataclasses.replace(earth_in, params={**earth_in.params, "theta0": theta0}))
+    return [dataclasses.replace(events[0], inputs={**events[0].inputs, "earth": dated}), *events[1:]]
 
 
-def _launch_frame(spec, events):
-    """q_eci_ned of the launch site at the initial epoch (the default attitude reference)."""
+def _first_earth(events):
+    """The Earth model in force after the first event's t⁰ (its inputs, or the default)."""
     earth_in = events[0].inputs.get("earth")
     name = earth_in.model if earth_in is not None and earth_in.model else DEFAULTS["earth"]
     path = f"events[0] ({events[0].name}).earth"
     cls = _model_class(path, "earth", name)
     given = {} if earth_in is None else earth_in.params
-    earth_model = _instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given)
-    return launch_frame_of(spec.initial, earth_model)
+    return _instantiate(path, cls, _normalise_params(path, cls, given, {}, None)[0], given)
+
+
+def _launch_frame(spec, events):
+    """q_eci_ned of the launch site at the initial epoch (the default attitude reference)."""
+    return launch_frame_of(spec.initial, _first_earth(events))
 
 
 def launch_frame_of(initial: dict, earth):

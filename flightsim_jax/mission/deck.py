@@ -20,6 +20,8 @@ Layout (every key is checked; an unknown key is an error naming its path)::
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
     [optimization]   vary / objective / constraint (:func:`flightsim_jax.studies.optimization.problem_from_deck`);
                      ``run`` ignores it
+    [plane]          inclination_deg, pass, raan_deg, insertion_speed: the target orbit plane, whose values
+                     ``*_deg`` fields may name (:mod:`flightsim_jax.mission.plane`)
     [[tracking.stations]]  name, latitude_deg, longitude_deg, height_m, mask_deg, period, range_bias, range_sigma,
                      azimuth_bias_deg, azimuth_sigma_deg, elevation_bias_deg, elevation_sigma_deg, range_rate_bias,
                      range_rate_sigma: ground radar stations (:mod:`flightsim_jax.tracking.radar`), in the
@@ -34,7 +36,7 @@ from ..tracking.deck import STATION_KEYS, STATION_REQUIRED
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
 _TOP = {"mission", "initial", "solver", "output", "tables", "events", "dispersions", "targeting", "optimization",
-        "tracking"}
+        "tracking", "plane"}
 _EVENT = {"name", "class", "description", "criteria", "inputs", "jettison", "delta_mass", "delta_v", "delta_v_frame"}
 _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
@@ -109,6 +111,7 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
         dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
         targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
         optimization=dict(_table("optimization", data["optimization"])) if "optimization" in data else None,
+        plane=dict(_table("plane", data["plane"])) if "plane" in data else None,
         tracking=tuple(stations),
     )
 

@@ -98,5 +98,6 @@ class MissionSpec:
     dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission
     targeting: dict | None = None  # the deck's [targeting] table, as given (flightsim_jax.studies.targeting reads it)
     optimization: dict | None = None  # the deck's [optimization] table, as given (flightsim_jax.studies.optimization)
+    plane: dict | None = None  # the deck's [plane] table, as given (flightsim_jax.mission.plane reads it)
     tracking: tuple = ()  # ground stations, one dict per [[tracking.stations]] entry (deck keys, deck units); checked
     # and built into the tracking slot's GroundRadar by build_mission (flightsim_jax.tracking.radar)

@@ -44,7 +44,7 @@ import numpy as np
 from .._checks import InputError, deck_error, did_you_mean
 from ..dynamics.vector_field import SLOTS
 from ..executive.program import Program
-from ..mission.build import SECOND_BREAKPOINTS, build_mission, initial_state_of, launch_frame_of
+from ..mission.build import SECOND_BREAKPOINTS, build_mission, dated_with_plane, initial_state_of, launch_frame_of
 from ..mission.spec import MissionSpec
 from ..tracking.deck import STATION_KEYS
 
@@ -458,7 +458,8 @@ def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = N
     return Resolution(
         paths=paths, nominal=tuple(_frozen(v.tolist()) for v in nominal), shapes=tuple(v.shape for v in nominal),
         linear=tuple(linear), initial_paths=tuple(initial_paths),
-        initial=tuple((k, _frozen(v)) for k, v in spec.initial.items()), launch_positions=tuple(launch),
+        initial=tuple((k, _frozen(v)) for k, v in dated_with_plane(spec).initial.items()),
+        launch_positions=tuple(launch),
         fed=tuple(fed), feeds_initial_state=any(k.startswith(".y0") for f in fed for k in f))
 
 
@@ -600,7 +601,7 @@ def _probe_together(spec, items, base, keys, treedef, y0_leaves):
             sel = owner[j] == k
             per_item[k][leaf] = (tuple(pos[sel].tolist()), tuple(element[j][sel].tolist()), tuple(coef[sel].tolist()))
     entries = [[(leaf, *per_item[k][leaf]) for leaf in sorted(per_item[k])] for k in range(len(items))]
-    for k, y0_keys in enumerate(_initial_state_fed(spec.initial, entries, base, keys, treedef, y0_leaves)):
+    for k, y0_keys in enumerate(_initial_state_fed(dated_with_plane(spec).initial, entries, base, keys, treedef, y0_leaves)):
         entries[k].extend((leaf, (), (), ()) for leaf in y0_keys)
         entries[k].sort(key=lambda entry: entry[0])
     return entries
