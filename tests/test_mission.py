@@ -284,3 +284,28 @@ def test_notebook_executes(mission):
     apo, peri = (float(result.log.summary_plus[k][k5]) / 1e3 for k in ("apoapsis_altitude", "periapsis_altitude"))
     assert f"parking orbit: {apo:.2f} x {peri:.2f} km" in outputs, outputs
     assert "final orbit:" in outputs and outputs.count("S1 fired:") == 16
+
+
+def test_readme_front_door_example_runs_as_printed(mission, monkeypatch):
+    """The README's first Python block ("Using it from Python"), run from the repository root through the
+    package's front door: it flies the bundled mission (the program this module's fixture compiled) to the same
+    event times, bit for bit, and every study verb it names is there."""
+    from pathlib import Path
+
+    import flightsim_jax as fs
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text()
+    section = text[text.index("## Using it from Python"):]
+    start = section.index("```python\n") + len("```python\n")
+    block = section[start:section.index("```\n", start)]
+    monkeypatch.chdir(root)
+    names = {}
+    exec(compile(block, "README.md", "exec"), names)  # noqa: S102 - the README's own example
+    program, result = mission
+    want = dict(zip(program.layout.event_names, np.asarray(result.event_time).tolist()))
+    assert names["event_times"].keys() == want.keys()
+    assert all(names["event_times"][k] == want[k] or (np.isnan(want[k]) and np.isnan(names["event_times"][k]))
+               for k in want)
+    for verb in ("run_study", "deck_lincov", "target", "optimize", "sensitivities"):
+        assert callable(getattr(fs, verb)) and verb in block
