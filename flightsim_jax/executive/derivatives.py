@@ -7,10 +7,9 @@ MissionResult-shaped cotangents, :data:`DIRECTIONS` at a time (fewer are padded 
 forward program (:func:`flight_jvp`) and one reverse program (:func:`flight_vjp`) per mission structure serve
 targeting, optimisation, sensitivities and the tests alike, whatever they vary and whatever they read: what a study
 varies enters only through its directions (:func:`directions`, the derivative of its ``program_of(x)``: small
-and cheap), what it reads only through the chain rule on the results (:func:`output_jacobian`, also small).
-Before, each study compiled the whole flight's Jacobian again around its own varies and outputs: 56 CPU s
-(forward) and 120 CPU s (reverse) for the two-burn Hohmann deck, most of it tracing, which no compilation cache
-removes.
+and cheap), what it reads only through the chain rule on the results (:func:`output_jacobian`, also small). A
+Jacobian compiled around each study's own varies and outputs would repeat the whole flight's tracing, which no
+compilation cache removes.
 
 The flight differentiated is the one on a recorded step sequence (:func:`~.trajectory.record_steps`,
 :class:`~.trajectory.StepRecord`), so that forward mode, reverse mode and finite differences all see one discrete
@@ -127,9 +126,8 @@ def flight_jvp(program: Program, record: StepRecord, tangents) -> tuple[MissionR
 def flight_vjp(program: Program, record: StepRecord, cotangents) -> tuple[MissionResult, Program]:
     """The flight on ``record``'s steps at ``program``, and the pull-back of each of ``cotangents`` (pytrees shaped
     like :func:`flight_jvp`'s tangents, with a leading axis) to the Program's float leaves (leading axis kept): one
-    reverse pass per :data:`DIRECTIONS` cotangents. Every output's cotangent is back-propagated (they are data): on
-    the bundled mission the program costs 287 CPU s to compile, against 225 s for a ``jacrev`` of the final state
-    alone, and holding the logged models out of it (for studies that read no logged quantity) saved 3 %."""
+    reverse pass per :data:`DIRECTIONS` cotangents. Every output's cotangent is back-propagated (they are data), so
+    one program serves every study, whatever it reads (compile costs: ``benchmarks/README.md``)."""
     return _in_chunks(_VJP, program, record, cotangents)
 
 
