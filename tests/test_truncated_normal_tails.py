@@ -14,7 +14,6 @@ from scipy import integrate, stats
 
 from flightsim_jax import InputError
 from flightsim_jax.studies import dispersions as D
-from flightsim_jax.studies.lincov import _perturbation_moments
 
 N = 20_000
 KS_CRITICAL = math.sqrt(-0.5 * math.log(1e-3 / 2)) / math.sqrt(N)
@@ -43,7 +42,7 @@ def test_far_tail_draws_follow_the_truncated_normal(lower, upper):
         assert ks < KS_CRITICAL and abs(z.mean() - ref_mean) < 4 * mean_se
         for q in (0.01, 0.5, 0.99):  # the empirical quantile's CDF within 4 binomial sigmas of q
             assert abs(ref.cdf(np.quantile(z, q)) - q) < 4 * math.sqrt(q * (1 - q) / N), q
-    m, v = d.moments()
+    m, v = d.perturbation_moments()
     assert abs(z.mean() - m) < 4 * math.sqrt(v / N) and z.var(ddof=1) == pytest.approx(v, rel=6 * math.sqrt(2 / N))
     assert d.tail
 
@@ -95,12 +94,12 @@ def _reference_moments(lower, upper):
 @pytest.mark.parametrize("lower, upper", [(9.0, 10.0), (-12.0, -10.0), (20.0, 21.0), (30.0, 31.0), (1e3, 1e3 + 1),
                                           (-3.0, 3.0), (-1.0, 2.5), (-1e-3, 2e-3), (0.0, 1.0)])
 def test_exact_moments_far_out(lower, upper):
-    """The moments the linear covariance takes (:func:`~flightsim_jax.studies.lincov._perturbation_moments`) to
+    """The moments the linear covariance takes (:meth:`~flightsim_jax.studies.dispersions.TruncatedNormal.perturbation_moments`) to
     1e-12 (scipy's truncnorm variance, ``E z^2 - mean^2``, cancels there: 4e-9 off at [20, 21], negative at
     [1000, 1001])."""
     m_ref, v_ref = _reference_moments(lower, upper)
     d = _dispersion(lower, upper, sigma=0.5, mean=2.0)
-    m, v = _perturbation_moments(d)
+    m, v = d.perturbation_moments()
     assert m == pytest.approx(2.0 + 0.5 * m_ref, rel=1e-14, abs=1e-14 * math.sqrt(v_ref))
     assert v == pytest.approx(0.25 * v_ref, rel=1e-12, abs=0)
 

@@ -38,6 +38,7 @@ In a deck (``[[dispersions]]``, parsed by :func:`dispersions_from_deck`)::
 import dataclasses
 import hashlib
 import math
+import typing
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -108,10 +109,25 @@ class Dispersion:
         shape = () if self.shared else nominal.shape
         return jnp.broadcast_to(self.sample(key, shape), nominal.shape)
 
+    MULTIPLICATIVE: typing.ClassVar[bool] = False
+    """Whether ``x`` is a factor (``v = v0 x`` in scale mode) rather than a relative change (``v = v0 (1 + x)``)."""
+
     def values(self, key, nominals, extra=None) -> tuple:
         """The dispersed values of this dispersion's paths (deck units), one per path."""
         (v0,) = nominals
-        return (_combine(self.mode, v0, self._draws(key, v0), multiplicative=False),)
+        return (_combine(self.mode, v0, self._draws(key, v0), multiplicative=self.MULTIPLICATIVE),)
+
+    def perturbation_moments(self) -> tuple:
+        """Exact mean and variance of the perturbation ``x`` [mode units]."""
+        raise NotImplementedError
+
+    def value_moments(self, v0, extra=None) -> tuple:
+        """Exact mean and covariance of the dispersed values (deck units) of the elements of ``v0`` (the nominal,
+        flattened): independent elements, or one draw shared by all (``shared``)."""
+        m, var = self.perturbation_moments()
+        n = v0.size
+        cov_x = var * (np.ones((n, n)) if self.shared else np.eye(n))
+        return _combine_moments(self.mode, v0, np.full(n, m), cov_x, self.MULTIPLICATIVE)
 
 
 def _combine(mode, v0, x, multiplicative):
@@ -120,6 +136,15 @@ def _combine(mode, v0, x, multiplicative):
     if mode == "offset":
         return v0 + x
     return v0 * x if multiplicative else v0 * (1.0 + x)
+
+
+def _combine_moments(mode, v0, mean_x, cov_x, multiplicative):
+    """Mean and covariance of the values from those of ``x``, by :func:`_combine`'s rule."""
+    if mode == "value":
+        return mean_x, cov_x
+    if mode == "offset":
+        return v0 + mean_x, cov_x
+    return (v0 * mean_x if multiplicative else v0 * (1.0 + mean_x)), v0[:, None] * cov_x * v0[None, :]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,6 +162,9 @@ class Normal(Dispersion):
     def sample(self, key, shape):
         return self.mean + self.sigma * jax.random.normal(key, shape, dtype=float)
 
+    def perturbation_moments(self):
+        return self.mean, self.sigma ** 2
+
 
 @dataclasses.dataclass(frozen=True)
 class Uniform(Dispersion):
@@ -152,6 +180,9 @@ class Uniform(Dispersion):
 
     def sample(self, key, shape):
         return jax.random.uniform(key, shape, dtype=float, minval=self.low, maxval=self.high)
+
+    def perturbation_moments(self):
+        return 0.5 * (self.low + self.high), (self.high - self.low) ** 2 / 12.0
 
 
 ERF_STEPS_MIN = 2.0 ** 32
@@ -272,8 +303,9 @@ class TruncatedNormal(Dispersion):
         ``jax.random.truncated_normal``."""
         return erf_steps(self.lower_sigma, self.upper_sigma) < ERF_STEPS_MIN
 
-    def moments(self) -> tuple:
-        """Exact mean and variance of ``x`` [mode units]."""
+    def perturbation_moments(self) -> tuple:
+        """Exact mean and variance of ``x`` [mode units]: quadrature in the distance from the near bound, exact far
+        out in a tail."""
         m, v = _truncated_normal_moments(float(self.lower_sigma), float(self.upper_sigma))
         return self.mean + self.sigma * m, self.sigma ** 2 * v
 
@@ -298,12 +330,13 @@ class LogNormal(Dispersion):
         _positive("sigma", self.sigma)
         _finite("mu", self.mu)
 
+    MULTIPLICATIVE: typing.ClassVar[bool] = True
+
     def sample(self, key, shape):
         return jnp.exp(self.mu + self.sigma * jax.random.normal(key, shape, dtype=float))
 
-    def values(self, key, nominals, extra=None):
-        (v0,) = nominals
-        return (_combine(self.mode, v0, self._draws(key, v0), multiplicative=True),)
+    def perturbation_moments(self):
+        return np.exp(self.mu + self.sigma ** 2 / 2), (np.exp(self.sigma ** 2) - 1.0) * np.exp(2 * self.mu + self.sigma ** 2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,6 +365,11 @@ class Choice(Dispersion):
 
     def sample(self, key, shape):
         return jax.random.choice(key, jnp.asarray(self.choices), shape, p=jnp.asarray(self.probabilities()))
+
+    def perturbation_moments(self):
+        p, c = self.probabilities(), np.asarray(self.choices)
+        mean = float(p @ c)
+        return mean, float(p @ (c - mean) ** 2)
 
 
 def _matrix(name, value, n):
@@ -396,6 +434,12 @@ class MultivariateNormal:
             start += size
         return tuple(out)
 
+    def value_moments(self, v0, extra):
+        """Exact mean and covariance of the dispersed values (deck units) of every element of the paths, ``v0``
+        their nominals flattened in order, ``extra`` the factor ``S L``."""
+        factor = np.asarray(extra)
+        return _combine_moments(self.mode, v0, np.asarray(self.means), factor @ factor.T, False)
+
 
 @dataclasses.dataclass(frozen=True)
 class GaussMarkovProfile(Dispersion):
@@ -423,6 +467,11 @@ class GaussMarkovProfile(Dispersion):
         (v0,) = nominals
         x = jnp.asarray(extra) @ jax.random.normal(key, (jnp.shape(extra)[0],), dtype=float)
         return (_combine(self.mode, v0, x.reshape(jnp.shape(v0)), multiplicative=False),)
+
+    def value_moments(self, v0, extra):
+        """Exact mean and covariance of the profile's values (deck units), ``extra`` its Cholesky factor."""
+        factor = np.asarray(extra)
+        return _combine_moments(self.mode, v0, np.zeros(v0.size), factor @ factor.T, False)
 
 
 DISTRIBUTIONS = {"normal": Normal, "uniform": Uniform, "truncated_normal": TruncatedNormal, "lognormal": LogNormal,

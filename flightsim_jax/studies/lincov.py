@@ -192,51 +192,14 @@ def lincov(spec: MissionSpec, paths: Sequence[str], input_cov, *, quantities: Se
 # --- the deck's dispersions as an input covariance ---------------------------------------------------
 
 
-def _perturbation_moments(d):
-    """Mean and variance of a single-path dispersion's perturbation ``x`` (its mode's units): the factor itself
-    for a log-normal."""
-    from .dispersions import Choice, LogNormal, Normal, TruncatedNormal, Uniform
-
-    if isinstance(d, Normal):
-        return d.mean, d.sigma ** 2
-    if isinstance(d, Uniform):
-        return 0.5 * (d.low + d.high), (d.high - d.low) ** 2 / 12.0
-    if isinstance(d, TruncatedNormal):
-        return d.moments()  # quadrature in the distance from the near bound: exact far out in a tail
-    if isinstance(d, LogNormal):
-        return np.exp(d.mu + d.sigma ** 2 / 2), (np.exp(d.sigma ** 2) - 1.0) * np.exp(2 * d.mu + d.sigma ** 2)
-    if isinstance(d, Choice):
-        p, c = d.probabilities(), np.asarray(d.choices)
-        mean = float(p @ c)
-        return mean, float(p @ (c - mean) ** 2)
-    raise TypeError(f"no moments for {type(d).__name__}")
-
-
 def dispersion_moments(dset) -> tuple:
     """``(mean, covariance)`` of the dispersed inputs of a :class:`~flightsim_jax.studies.dispersions.DispersionSet`
-    (deck units, flattened in the order of its ``paths``), from each distribution's exact moments and mode:
-    ``offset`` v = v0 + x, ``scale`` v = v0 (1 + x) (a log-normal: v = v0 f), ``value`` v = x; an array input's
-    elements are independent, or fully correlated when ``shared``."""
-    from .dispersions import GaussMarkovProfile, LogNormal, MultivariateNormal
-
+    (deck units, flattened in the order of its ``paths``): block-diagonal, each dispersion's block its exact
+    ``value_moments`` (its mode applied to its distribution's moments)."""
     blocks, means = [], []
     for d, (a, b), extra in zip(dset.dispersions, dset.slices, dset.extra):
         v0 = np.concatenate([np.reshape(np.asarray(v, dtype=float), -1) for v in dset.nominal[a:b]])
-        if isinstance(d, (MultivariateNormal, GaussMarkovProfile)):
-            factor = np.asarray(extra)
-            cov_x = factor @ factor.T
-            mean_x = np.asarray(d.means) if isinstance(d, MultivariateNormal) else np.zeros(v0.size)
-        else:
-            m, var = _perturbation_moments(d)
-            mean_x = np.full(v0.size, m)
-            cov_x = var * (np.ones((v0.size, v0.size)) if d.shared else np.eye(v0.size))
-        if d.mode == "offset":
-            mean, cov = v0 + mean_x, cov_x
-        elif d.mode == "value":
-            mean, cov = mean_x, cov_x
-        else:
-            mean = v0 * mean_x if isinstance(d, LogNormal) else v0 * (1.0 + mean_x)
-            cov = v0[:, None] * cov_x * v0[None, :]
+        mean, cov = d.value_moments(v0, extra)
         means.append(mean)
         blocks.append(cov)
     n = sum(len(m) for m in means)
