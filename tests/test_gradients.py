@@ -18,7 +18,6 @@ input's scale ``L``, not over ``h``, so its slope adds ``delta / L`` (another fa
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 import flightsim_jax as fs

@@ -153,7 +153,7 @@ def test_undecided_together_is_resolved_element_by_element(monkeypatch):
     paths = ("tables.cd_launch.breakpoints", "events.E1.mass.dry_masses[2]")
     together = resolve(spec, paths)
     calls = []
-    original, build = paths_module._probe_linear, paths_module._build_like
+    original = paths_module._probe_linear
     monkeypatch.setattr(paths_module, "_probe_linear", lambda *a: calls.append(a[1]) or original(*a))
     monkeypatch.setattr(paths_module, "_build_like", lambda *a: None)  # every combined build refused
     alone = resolve(spec, paths)
