@@ -253,3 +253,16 @@ def test_deck_values_named_after_the_plane():
 def test_bad_plane_inputs_are_refused_naming_the_field(kwargs, field, message, nothing_compiles):
     with pytest.raises(InputError, match=rf"^{field}: .*{message}"):
         build_mission(_deck(**kwargs))
+
+
+def test_initial_conditions_are_not_varied_under_a_plane_heading(nothing_compiles):
+    """A study may not vary the launch site while the heading takes its value from [plane] (the azimuth moves with
+    the site, and the resolver's re-derivation of the initial state would keep the nominal one); other inputs
+    resolve as before."""
+    from flightsim_jax.studies.paths import resolve
+
+    spec = _deck('epoch = "2027-03-01T14:30:00Z"')
+    with pytest.raises(InputError, match=r"^initial\.latitude_deg: cannot be varied while initial\.euler_deg\[2\] "
+                                         r"takes its value from \[plane\]"):
+        resolve(spec, ["initial.latitude_deg"])
+    assert resolve(spec, ["events.E1.propulsion.thrust_vac"]).paths == ("events.E1.propulsion.thrust_vac",)

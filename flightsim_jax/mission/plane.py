@@ -29,7 +29,7 @@ KEYS = {"inclination_deg", "pass", "raan_deg", "insertion_speed"}
 PASSES = ("ascending", "descending")
 
 
-def _references(spec):
+def references(spec):
     """``(deck path, where to put it)`` of every value that names the plane: ``[initial]`` keys and event input
     parameters ending in ``_deg``, whole or one element of a vector."""
     found = []
@@ -89,7 +89,7 @@ def with_plane_values(spec, earth_of):
     """``spec`` with every value that names the plane replaced by its number (degrees); ``earth_of()`` gives the
     first event's Earth model (dated), built only where the plane is used. Unchanged where nothing names it; refused, naming the field, where a name is
     unknown, is used outside a ``*_deg`` key, or needs what the section does not give."""
-    refs = _references(spec)
+    refs = references(spec)
     if not refs and spec.plane is None:
         return spec
     for path, key, name, _ in refs:

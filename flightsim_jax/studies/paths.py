@@ -45,6 +45,7 @@ from .._checks import InputError, deck_error, did_you_mean
 from ..dynamics.vector_field import SLOTS
 from ..executive.program import Program
 from ..mission.build import SECOND_BREAKPOINTS, build_mission, dated_with_plane, initial_state_of, launch_frame_of
+from ..mission.plane import references as plane_references
 from ..mission.spec import MissionSpec
 from ..tracking.deck import STATION_KEYS
 
@@ -438,6 +439,7 @@ def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = N
     launch, initial_paths, fed = [], [], [()] * len(paths)
     for i, (path, v0) in enumerate(zip(paths, nominal)):
         if path.startswith("initial."):
+            _refuse_with_plane_values(spec, path)
             flat0 = v0.reshape(-1)
             steps = np.where(flat0 != 0.0, np.abs(flat0), 1.0) * _INITIAL_STEP
             initial_paths.append(i)
@@ -473,6 +475,15 @@ def _check_distinct(spec, paths):
             if (v.kind, v.keys) == (w.kind, w.keys) and (v.index is None or w.index is None or v.index == w.index):
                 raise deck_error(p, "given twice" if p == q else f"names an input that {q} names too")
         seen[p] = w
+
+
+def _refuse_with_plane_values(spec, path):
+    """An initial condition cannot be varied while ``[initial]`` takes a value from ``[plane]``: that value (the
+    launch azimuth) moves with the site, which :meth:`Resolution.apply` does not re-derive."""
+    named = [where for where, *_ in plane_references(spec) if where.startswith("initial.")]
+    if named:
+        raise deck_error(path, f"cannot be varied while {named[0]} takes its value from [plane] (it moves with the "
+                         "launch site): give that value as a number to vary the initial conditions")
 
 
 def resolve_accepted(spec: MissionSpec, paths: Sequence[str], program: Program | None = None):
