@@ -54,18 +54,58 @@ def hohmann(hohmann_spec):
     return prep, tg.solve(prep)
 
 
-def test_hohmann_burns_match_vis_viva(hohmann):
-    """Targeted from (2000, 1000) m/s. Measured: converged in 5 iterations (7 evaluations); burn errors against
-    vis-viva -1.6e-13 and 1.3e-11 relative (the second burn is set by the final semi-major axis, whose
-    sensitivity to it is 8x smaller than the transfer apoapsis' to the first)."""
+def test_hohmann_burns_match_vis_viva(hohmann, hohmann_spec):
+    """Targeted from (2000, 1000) m/s: converged within 10 iterations, and the burns on vis-viva's within
+    :func:`_vis_viva_bound`. Measured: 5 iterations (7 evaluations); burn errors -1.6e-13 and 1.3e-11 relative
+    (the second burn is set by the final semi-major axis, whose sensitivity to it is 8x smaller than the transfer
+    apoapsis' to the first)."""
     prep, res = hohmann
     assert prep.mode == "forward"  # two varies, two achieves
     assert res.converged, res.message
     assert len(res.iterations) - 1 <= 10
     np.testing.assert_array_less(np.abs(res.residual), 1.0)
     rel = res.values / np.array([DV1, DV2]) - 1
-    print(f"Hohmann: {len(res.iterations) - 1} iterations, {res.evaluations} evaluations; burns vs vis-viva {rel}")
-    assert np.all(np.abs(rel) < 4e-11), rel
+    bound, flight_error = _vis_viva_bound(prep, res, hohmann_spec)
+    print(f"Hohmann: {len(res.iterations) - 1} iterations, {res.evaluations} evaluations; burns vs vis-viva {rel}; "
+          f"bound {bound} (the flight's global error, estimated, in tolerances: {flight_error})")
+    assert np.all(np.abs(rel) <= bound), (rel, bound)
+
+
+FLIGHT_ERROR_MARGIN = 3.0
+"""On the flight's global error estimated by a flight at a tenth of the deck's tolerances (:func:`_vis_viva_bound`):
+the tighter flight's own error is taken as a tenth of the deck's (an adaptive solver's global error grows with its
+tolerance, not exactly in proportion), so the margin covers that proportion being off by a few."""
+
+
+def _vis_viva_bound(prep, res, spec):
+    """Relative bound on the targeted burns' distance from vis-viva's, ``|J^-1| (|r(x)| + FLIGHT_ERROR_MARGIN |e|)``
+    scaled back to m/s over the burns, and ``e`` (in tolerances).
+
+    Error model: vis-viva's burns ``x_vv`` zero the residual of the exact two-body flight; the targeter zeroes that
+    of the flown (numerical) one, to ``r(x)``. The flown residual is the exact one plus the flight's global error
+    ``e``, so to first order ``x - x_vv = J^-1 (r(x) - e)``. ``e`` is estimated at ``x_vv`` as the difference from
+    the same flight at a tenth of the deck's rtol and atol, divided by 0.9 (see :data:`FLIGHT_ERROR_MARGIN`); the
+    second-order term, ~|dx|^2 |J''|, is below 1e-20 here. The estimate is the difference of two flights at the same
+    burns, which a wrong reference moves alike, so a wrong reference fails. Seen to fail: with the first burn's vis-viva value 1 mm/s off, the error
+    (4.3e-7 relative) exceeds the bound (1.8e-12) by 2e5. Measured: a global error of 0.37 and 0.43 tolerances, burn
+    errors at 1/42 and 1/5 of the bound."""
+    import dataclasses
+
+    import diffrax
+
+    start, scale = np.asarray(prep.compiled.start), np.asarray(prep.compiled.scale)
+    x_vv = (np.array([DV1, DV2]) - start) / scale
+    tight_spec = dataclasses.replace(spec, solver=dataclasses.replace(spec.solver, rtol=0.1 * spec.solver.rtol,
+                                                                      atol=0.1 * spec.solver.atol))
+    tight = tg.prepare(tight_spec, prep.problem)
+    adjoint = diffrax.RecursiveCheckpointAdjoint()
+    flown, tighter = (np.asarray(tg._residual(jnp.asarray(x_vv), p.program, p.compiled, adjoint, None)[0])
+                      for p in (prep, tight))
+    error = np.abs(flown - tighter) / 0.9
+    x = (res.values - start) / scale
+    _, jac, _ = tg.value_and_jacobian(prep, x)
+    step = np.abs(np.linalg.inv(jac)) @ (np.abs(res.residual) + FLIGHT_ERROR_MARGIN * error)
+    return step * scale / np.array([DV1, DV2]), error
 
 
 def test_levenberg_marquardt_reaches_the_same_burns(hohmann):
