@@ -56,56 +56,59 @@ def hohmann(hohmann_spec):
 
 def test_hohmann_burns_match_vis_viva(hohmann, hohmann_spec):
     """Targeted from (2000, 1000) m/s: converged within 10 iterations, and the burns on vis-viva's within
-    :func:`_vis_viva_bound`. Measured: 5 iterations (7 evaluations); burn errors -1.6e-13 and 1.3e-11 relative
-    (the second burn is set by the final semi-major axis, whose sensitivity to it is 8x smaller than the transfer
-    apoapsis' to the first)."""
+    :func:`_reference_bound`. Measured: 5 iterations (7 evaluations); burn errors -1.9e-13 and 1.3e-11 relative (the
+    second burn is set by the final semi-major axis, whose sensitivity to it is 8x smaller than the transfer
+    apoapsis' to the first), at 1/42 and 1/5.8 of the bound; the flight's global error 0.37 and 0.62 tolerances."""
     prep, res = hohmann
     assert prep.mode == "forward"  # two varies, two achieves
     assert res.converged, res.message
     assert len(res.iterations) - 1 <= 10
     np.testing.assert_array_less(np.abs(res.residual), 1.0)
     rel = res.values / np.array([DV1, DV2]) - 1
-    bound, flight_error = _vis_viva_bound(prep, res, hohmann_spec)
+    bound, flight_error = _reference_bound(hohmann_spec, prep.problem, res.values, res.residual, [DV1, DV2])
     print(f"Hohmann: {len(res.iterations) - 1} iterations, {res.evaluations} evaluations; burns vs vis-viva {rel}; "
           f"bound {bound} (the flight's global error, estimated, in tolerances: {flight_error})")
     assert np.all(np.abs(rel) <= bound), (rel, bound)
 
 
 FLIGHT_ERROR_MARGIN = 3.0
-"""On the flight's global error estimated by a flight at a tenth of the deck's tolerances (:func:`_vis_viva_bound`):
-the tighter flight's own error is taken as a tenth of the deck's (an adaptive solver's global error grows with its
-tolerance, not exactly in proportion), so the margin covers that proportion being off by a few."""
+"""On the flight's global error in :func:`_reference_bound`, estimated from flights at a tenth of the deck's
+tolerances: it moves with the burns (the step sequence does), so the margin covers the burns between the two points
+it is estimated at, and a tighter flight's error that is not quite a tenth of the deck's."""
 
 
-def _vis_viva_bound(prep, res, spec):
-    """Relative bound on the targeted burns' distance from vis-viva's, ``|J^-1| (|r(x)| + FLIGHT_ERROR_MARGIN |e|)``
-    scaled back to m/s over the burns, and ``e`` (in tolerances).
+def _reference_bound(spec, problem, values, residual, reference):
+    """Relative bound on targeted burns ``values`` [m/s] (leaving ``residual``, in tolerances, in the flight the
+    targeter flew) against the analytic ``reference`` burns of ``spec``'s mission, and the flight's estimated global
+    error (in tolerances).
 
-    Error model: vis-viva's burns ``x_vv`` zero the residual of the exact two-body flight; the targeter zeroes that
-    of the flown (numerical) one, to ``r(x)``. The flown residual is the exact one plus the flight's global error
-    ``e``, so to first order ``x - x_vv = J^-1 (r(x) - e)``. ``e`` is estimated at ``x_vv`` as the difference from
-    the same flight at a tenth of the deck's rtol and atol, divided by 0.9 (see :data:`FLIGHT_ERROR_MARGIN`); the
-    second-order term, ~|dx|^2 |J''|, is below 1e-20 here. The estimate is the difference of two flights at the same
-    burns, which a wrong reference moves alike, so a wrong reference fails. Seen to fail: with the first burn's vis-viva value 1 mm/s off, the error
-    (4.3e-7 relative) exceeds the bound (1.8e-12) by 2e5. Measured: a global error of 0.37 and 0.43 tolerances, burn
-    errors at 1/42 and 1/5 of the bound."""
+    Error model: the reference burns zero the residual of the exact two-body flight; the targeter's flight has
+    ``residual = r_exact(x) + e(x)``, so to first order ``x - x_ref = J^-1 (residual - e(x))``. The global error
+    ``e`` is estimated at the targeted and at the reference burns as the difference from the same mission flown at a
+    tenth of the deck's rtol and atol, divided by 0.9 (the tighter flight's own error taken as a tenth), and bounded
+    by :data:`FLIGHT_ERROR_MARGIN` times the larger. Bound: ``|J^-1| (|residual| + FLIGHT_ERROR_MARGIN e)`` scaled
+    back to m/s over the burns; the second-order term, ~|dx|^2 |J''|, is below 1e-20 here. Each estimate is a
+    difference of two flights at the same burns, which a wrong reference moves alike, so a wrong reference fails.
+    Seen to fail: with the first burn's vis-viva value 1 mm/s off, the error (4.3e-7 relative) exceeds the bound
+    (1.8e-12) by 2e5."""
     import dataclasses
 
     import diffrax
 
+    prep = tg.prepare(spec, problem)
+    tight = tg.prepare(dataclasses.replace(spec, solver=dataclasses.replace(spec.solver, rtol=0.1 * spec.solver.rtol,
+                                                                            atol=0.1 * spec.solver.atol)), problem)
     start, scale = np.asarray(prep.compiled.start), np.asarray(prep.compiled.scale)
-    x_vv = (np.array([DV1, DV2]) - start) / scale
-    tight_spec = dataclasses.replace(spec, solver=dataclasses.replace(spec.solver, rtol=0.1 * spec.solver.rtol,
-                                                                      atol=0.1 * spec.solver.atol))
-    tight = tg.prepare(tight_spec, prep.problem)
     adjoint = diffrax.RecursiveCheckpointAdjoint()
-    flown, tighter = (np.asarray(tg._residual(jnp.asarray(x_vv), p.program, p.compiled, adjoint, None)[0])
-                      for p in (prep, tight))
-    error = np.abs(flown - tighter) / 0.9
-    x = (res.values - start) / scale
+
+    def flown(p, x):
+        return np.asarray(tg._residual(jnp.asarray(x), p.program, p.compiled, adjoint, None)[0])
+
+    x, x_ref = ((np.asarray(v) - start) / scale for v in (values, reference))
+    error = np.maximum(np.abs(flown(prep, x_ref) - flown(tight, x_ref)), np.abs(flown(prep, x) - flown(tight, x))) / 0.9
     _, jac, _ = tg.value_and_jacobian(prep, x)
-    step = np.abs(np.linalg.inv(jac)) @ (np.abs(res.residual) + FLIGHT_ERROR_MARGIN * error)
-    return step * scale / np.array([DV1, DV2]), error
+    step = np.abs(np.linalg.inv(jac)) @ (np.abs(residual) + FLIGHT_ERROR_MARGIN * error)
+    return step * scale / np.abs(np.asarray(reference)), error
 
 
 def test_levenberg_marquardt_reaches_the_same_burns(hohmann):
@@ -522,13 +525,10 @@ def batched(hohmann_spec):
     return prep, dset, tg.solve_batched(prep, dset, seed=11, samples=BATCH)
 
 
-BATCH_RTOL = 5e-11
-"""Each sample's burns against the analytic ones of its own dispersed orbit (Kepler to the first burn, then energy
-and angular momentum), relative: 3x the worst measured (first burns <= 2.7e-12, second <= 1.57e-11; 6/6 converged
-in 5 or 6 accepted steps, 8 batched passes; compile + first pass 179 s at load 6.5)."""
-
-
-def test_batched_targeting_retargets_every_dispersed_sample(batched):
+def test_batched_targeting_retargets_every_dispersed_sample(batched, hohmann_spec):
+    """Every dispersed sample converges, and its burns lie on the analytic ones of its own orbit within
+    :func:`_reference_bound` (the sample's own flight errors). Measured: 6/6 converged in 5 or 6 accepted steps, 9
+    batched passes; the closest sample at 1/3.4 of its bound (first burn, 3.1e-12 relative)."""
     prep, _, res = batched
     speeds = np.asarray(res.dispersed[0])
     print(f"batched targeting of {BATCH} samples (compile + first pass {res.compile_seconds:.0f} s, total "
@@ -540,7 +540,11 @@ def test_batched_targeting_retargets_every_dispersed_sample(batched):
     rel = np.array([np.array(res.values[i]) / np.array(_analytic_burns(float(speeds[i]))) - 1 for i in range(BATCH)])
     print(f"dispersed speeds - circular [m/s]: {speeds - math.sqrt(MU / R1)}\nburns vs analytic, relative:\n{rel}\n"
           f"iterations {res.iterations}")
-    assert np.all(np.abs(rel) < BATCH_RTOL), rel
+    bounds = np.array([_reference_bound(tg.with_deck_value(hohmann_spec, "initial.speed", float(speeds[i])),
+                                        prep.problem, res.values[i], res.residual[i],
+                                        _analytic_burns(float(speeds[i])))[0] for i in range(BATCH)])
+    print(f"bounds (:func:`_reference_bound`, per sample):\n{bounds}")
+    assert np.all(np.abs(rel) <= bounds), (rel, bounds)
     assert 1 <= res.iterations.max() <= prep.problem.max_iterations
 
 
