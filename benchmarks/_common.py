@@ -20,6 +20,11 @@ SUMMARY_PREFIX = "BENCH_SUMMARY "
 """Prefix of the one-line JSON summary each benchmark prints last (``grep '^BENCH_SUMMARY '`` to collect runs)."""
 
 
+def deck_path(name) -> Path:
+    """``name`` as a path where it exists, else the bundled deck of that name (``flightsim_jax/missions/``)."""
+    return Path(name) if Path(name).exists() else Path(__file__).resolve().parents[1] / "flightsim_jax" / "missions" / name
+
+
 def compile_timed(fn, *args):
     """``(compiled, trace-and-lower seconds, XLA compile seconds)`` of ``jax.jit(fn)`` at ``args``."""
     start = time.perf_counter()

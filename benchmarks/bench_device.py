@@ -18,7 +18,6 @@ import argparse
 import shutil
 import sys
 import tempfile
-from importlib import resources
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -26,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import finish, load, report_environment, row  # noqa: E402
+from _common import deck_path, finish, load, report_environment, row  # noqa: E402
 
 from flightsim_jax import require_float64  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
@@ -57,8 +56,7 @@ def main():
     args = ap.parse_args()
     require_float64()
     env = report_environment()
-    deck = Path(args.deck) if Path(args.deck).exists() else resources.files("flightsim_jax") / "missions" / args.deck
-    spec = load_deck(deck)
+    spec = load_deck(deck_path(args.deck))
     device = jax.devices()[0]
     figures = {"device": f"{device.platform} ({device.device_kind})", "runs": []}
     cpu = jax.devices("cpu")[:1]

@@ -43,7 +43,8 @@ from flightsim_jax.studies.lincov import (LinCov, input_names, mission_outputs, 
                                          outputs_function)
 from flightsim_jax.studies.paths import resolve  # noqa: E402
 
-from _common import compile_timed, finish, load, report_environment, row, row_compile, steady_state  # noqa: E402
+from _common import (compile_timed, deck_path, finish, load, report_environment, row, row_compile,  # noqa: E402
+                     steady_state)
 
 OUTPUTS = ("E5.plus.apoapsis_altitude", "E5.plus.periapsis_altitude", "E5.plus.inclination", "E5.time",
            "E5.plus.mass", "E9.time", "final.semi_major_axis", "final.eccentricity", "final.inclination",
@@ -123,9 +124,7 @@ def main():
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
     env = report_environment()
-    deck_path = Path(args.deck) if Path(args.deck).exists() else (
-        Path(__file__).resolve().parents[1] / "flightsim_jax" / "missions" / args.deck)
-    spec = deck_with_density_input(deck_path)
+    spec = deck_with_density_input(deck_path(args.deck))
     program = build_mission(spec)  # as bench_population's, with density_scale = 1 given (no numerical change)
     n_stages = int(np.asarray(program.models.mass.dry_masses).shape[0])
 

@@ -26,7 +26,7 @@ from unittest import mock
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import finish, load, report_environment, row, timed  # noqa: E402
+from _common import deck_path, finish, load, report_environment, row, timed  # noqa: E402
 
 from flightsim_jax import InputError  # noqa: E402
 from flightsim_jax.mission.build import build_mission  # noqa: E402
@@ -63,9 +63,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     env = report_environment()
-    deck_path = Path(args.deck) if Path(args.deck).exists() else (
-        Path(__file__).resolve().parents[1] / "flightsim_jax" / "missions" / args.deck)
-    spec = load_deck(deck_path)
+    spec = load_deck(deck_path(args.deck))
     _, build_s = timed(build_mission, spec, repeats=args.repeats + 1)
     row("one build of the mission (input processing) [s]", f"{build_s:.3f}")
     out = {"build_s": build_s}

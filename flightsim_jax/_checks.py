@@ -6,6 +6,7 @@ Messages name the field and say what was expected, so deck errors can prefix the
 """
 
 import difflib
+import numbers
 
 import numpy as np
 import jax
@@ -33,6 +34,25 @@ def fail(field: str, problem: str):
 def deck_error(path: str, problem: str) -> InputError:
     """The :class:`InputError` ``"<path>: <problem>"`` for a deck field (raise it)."""
     return InputError(f"{path}: {problem}", field=path, problem=problem)
+
+
+def is_number(x) -> bool:
+    """A real number (Python or NumPy), not a boolean."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def deck_number(path, value, *, minimum=None, exclusive=False, integer=False):
+    """``value`` as a finite number (an integer with ``integer``), ``> minimum`` (``exclusive``) or ``>= minimum``;
+    else the :class:`InputError` ``"<path>: expected ..., got ..."``."""
+    what = "an integer" if integer else "a finite number"
+    if minimum is not None:
+        what = f"{'an integer' if integer else 'a number'} {'>' if exclusive else '>='} {minimum:g}"
+    ok = is_number(value) and np.isfinite(value) and (not integer or float(value) == round(float(value)))
+    if ok and minimum is not None:
+        ok = value > minimum if exclusive else value >= minimum
+    if not ok:
+        raise deck_error(path, f"expected {what}, got {value!r}")
+    return int(value) if integer else float(value)
 
 
 def did_you_mean(name, candidates) -> str:

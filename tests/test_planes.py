@@ -247,6 +247,9 @@ def test_deck_values_named_after_the_plane():
     (dict(plane=PLANE.replace("insertion_speed = 7793.1\n", "")), r"initial\.euler_deg\[2\]",
      "needs plane.insertion_speed"),
     (dict(plane=PLANE.replace('pass = "ascending"', 'pass = "north"')), r"plane\.pass", "expected one of"),
+    (dict(plane=PLANE.replace("insertion_speed = 7793.1", "insertion_speed = 0.0")), r"plane\.insertion_speed",
+     "expected a number > 0"),
+    (dict(plane=PLANE.replace("51.6", "181.0")), r"plane\.inclination_deg", r"within \[0, 180\] deg"),
     (dict(plane=PLANE.replace("inclination_deg", "inclinaton_deg")), r"plane\.inclinaton_deg",
      "did you mean 'inclination_deg'"),
 ])

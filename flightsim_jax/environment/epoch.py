@@ -58,7 +58,7 @@ def earth_rotation_angle(jd_whole: float, jd_fraction: float) -> float:
     summed as SOFA's ``era00`` sums it (the day fractions apart from the days, for precision)."""
     t = jd_fraction + (jd_whole - J2000)
     f = math.fmod(jd_whole, 1.0) + math.fmod(jd_fraction, 1.0)
-    return math.fmod(2.0 * math.pi * (f + ERA_J2000 + ERA_RATE_EXCESS * t), 2.0 * math.pi) % (2.0 * math.pi)
+    return (2.0 * math.pi * (f + ERA_J2000 + ERA_RATE_EXCESS * t)) % (2.0 * math.pi)  # fmod, then into [0, 2 pi)
 
 
 def earth_angle_at_epoch(path: str, text) -> float:

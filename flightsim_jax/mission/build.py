@@ -7,7 +7,6 @@ of which events set which leaves, so that ``params = where(mask[k], table[k], pa
 """
 
 import dataclasses
-import numbers
 import typing
 from types import MappingProxyType, UnionType
 
@@ -16,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError, check_increasing, deck_error, did_you_mean
+from .._checks import InputError, check_increasing, deck_error, deck_number, did_you_mean, is_number
 from .._math.interp import AbstractTable, Table1D, Table2D
 from .._math.quaternion import quat_multiply
 from ..dynamics.state import State, initial_state
@@ -59,23 +58,6 @@ INITIAL_SPEED = ("speed", "flight_path_angle_deg", "heading_deg")
 # --- the checks of plain values (one place: every message is "<deck path>: expected ..., got ...") -------
 
 
-def _is_number(x):
-    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
-
-
-def _number(path, value, *, minimum=None, exclusive=False, integer=False):
-    """A finite number (an integer with ``integer``), ``> minimum`` (``exclusive``) or ``>= minimum``."""
-    what = "an integer" if integer else "a finite number"
-    if minimum is not None:
-        what = f"{'an integer' if integer else 'a number'} {'>' if exclusive else '>='} {minimum:g}"
-    ok = _is_number(value) and np.isfinite(value) and (not integer or float(value) == round(float(value)))
-    if ok and minimum is not None:
-        ok = value > minimum if exclusive else value >= minimum
-    if not ok:
-        raise deck_error(path, f"expected {what}, got {value!r}")
-    return int(value) if integer else float(value)
-
-
 def _string(path, value, choices=None, what="a string"):
     """A string, one of ``choices`` if given (the nearest suggested)."""
     if not isinstance(value, str):
@@ -91,7 +73,7 @@ def _numbers(path, value, shape=None):
     def numeric(x):
         if isinstance(x, (list, tuple)):
             return all(numeric(e) for e in x)
-        return _is_number(x) or (isinstance(x, (np.ndarray, jax.Array)) and x.dtype.kind in "iuf")
+        return is_number(x) or (isinstance(x, (np.ndarray, jax.Array)) and x.dtype.kind in "iuf")
 
     if not numeric(value):
         raise deck_error(path, f"expected a number or an array of numbers, got {value!r}")
@@ -150,7 +132,7 @@ def _check_plain_fields(spec, names):
         _string(f"{path}.description", e.description)
         if not isinstance(e.jettison, (bool, np.bool_)):
             raise deck_error(f"{path}.jettison", f"expected true or false, got {e.jettison!r}")
-        _number(f"{path}.delta_mass", e.delta_mass, minimum=0.0)
+        deck_number(f"{path}.delta_mass", e.delta_mass, minimum=0.0)
         _numbers(f"{path}.delta_v", e.delta_v, shape=(3,))
         _string(f"{path}.delta_v_frame", e.delta_v_frame, DELTA_V_FRAMES, "delta_v frame")
         if k > 0 and not e.criteria:
@@ -158,23 +140,23 @@ def _check_plain_fields(spec, names):
         for j, c in enumerate(e.criteria):
             cpath = f"{path}.criteria[{j}]"
             _string(f"{cpath}.quantity", c.quantity, what="a quantity name")
-            _number(f"{cpath}.target", c.target)
+            deck_number(f"{cpath}.target", c.target)
             _string(f"{cpath}.direction", c.direction, DIRECTIONS, "direction")
-            _number(f"{cpath}.scale", c.scale, minimum=0.0, exclusive=True)
+            deck_number(f"{cpath}.scale", c.scale, minimum=0.0, exclusive=True)
             if c.since is not None:
                 _string(f"{cpath}.since", c.since, names, "event name")
     s = spec.solver
     _string("solver.solver", s.solver, sorted(SOLVERS), "solver")
-    _number("solver.rtol", s.rtol, minimum=0.0, exclusive=True)
-    _number("solver.atol", s.atol, minimum=0.0, exclusive=True)
-    _number("solver.max_steps", s.max_steps, minimum=0, exclusive=True, integer=True)
+    deck_number("solver.rtol", s.rtol, minimum=0.0, exclusive=True)
+    deck_number("solver.atol", s.atol, minimum=0.0, exclusive=True)
+    deck_number("solver.max_steps", s.max_steps, minimum=0, exclusive=True, integer=True)
     t0 = float(spec.initial.get("t0", 0.0))
-    _number("solver.t_max", s.t_max, minimum=t0, exclusive=True)
+    deck_number("solver.t_max", s.t_max, minimum=t0, exclusive=True)
     if s.min_altitude is not None:
-        _number("solver.min_altitude", s.min_altitude)
+        deck_number("solver.min_altitude", s.min_altitude)
     if s.fixed_step is not None:
-        _number("solver.fixed_step", s.fixed_step, minimum=0.0, exclusive=True)
-    _number("output.dt", spec.output.dt, minimum=0.0)
+        deck_number("solver.fixed_step", s.fixed_step, minimum=0.0, exclusive=True)
+    deck_number("output.dt", spec.output.dt, minimum=0.0)
     if not isinstance(spec.output.quantities, (list, tuple)):
         raise deck_error("output.quantities", f"expected an array of quantity names, got {spec.output.quantities!r}")
     for i, q in enumerate(spec.output.quantities):
@@ -197,10 +179,10 @@ def _check_initial(ini):
         elif kind == "epoch":
             parse_epoch(path, value)
         elif kind == "latitude":
-            if not (-90.0 <= _number(path, value) <= 90.0):
+            if not (-90.0 <= deck_number(path, value) <= 90.0):
                 raise deck_error(path, f"expected a latitude within [-90, 90] deg, got {value!r}")
         else:
-            _number(path, value, **{"number": {}, "positive": dict(minimum=0.0, exclusive=True),
+            deck_number(path, value, **{"number": {}, "positive": dict(minimum=0.0, exclusive=True),
                                     "non-negative": dict(minimum=0.0)}[kind])
     for key in INITIAL_REQUIRED:
         if key not in ini:
@@ -631,7 +613,7 @@ def _dated_earth(spec, events):
             raise deck_error(f"events[{k}] ({e.name}).earth.{given[0]}", "the Earth's rotation angle comes from "
                              "initial.epoch here: give one or the other")
     omega = float(_first_earth(events).omega)
-    t0 = _number("initial.t0", spec.initial.get("t0", 0.0))
+    t0 = deck_number("initial.t0", spec.initial.get("t0", 0.0))
     theta0 = earth_angle_at_epoch("initial.epoch", spec.initial["epoch"]) - omega * t0
     earth_in = events[0].inputs.get("earth")
     dated = (SlotInput(None, {"theta0": theta0}) if earth_in is None

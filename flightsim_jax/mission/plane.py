@@ -19,7 +19,7 @@ model at t0, dated by ``initial.epoch`` where given). So a guidance law's ``targ
 import dataclasses
 import math
 
-from .._checks import deck_error, did_you_mean
+from .._checks import deck_error, deck_number, did_you_mean
 from ..environment.earth import earth_angle
 from ..gnc import planes
 
@@ -30,8 +30,8 @@ PASSES = ("ascending", "descending")
 
 
 def references(spec):
-    """``(deck path, where to put it)`` of every value that names the plane: ``[initial]`` keys and event input
-    parameters ending in ``_deg``, whole or one element of a vector."""
+    """``(deck path, key, name, where to put it)`` of every value that names the plane (a string ``plane.*``) in
+    ``[initial]`` and in event input parameters, whole or one element of a vector."""
     found = []
 
     def visit(path, key, value, put):
@@ -51,14 +51,6 @@ def references(spec):
     return found
 
 
-def _number(path, value, low=None, high=None):
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (low is not None and value < low) or (high is not None and value > high):
-        span = f" within [{low:g}, {high:g}]" if high is not None else (f" > {low:g}" if low is not None else "")
-        raise deck_error(path, f"expected a number{span}, got {value!r}")
-    return float(value)
-
-
 def check(spec, section):
     """The ``[plane]`` section's keys and values, checked (deck fields named): ``(inclination, descending, raan or
     None, insertion speed or None)``, angles in radians."""
@@ -71,7 +63,10 @@ def check(spec, section):
         raise deck_error("plane.inclination_deg", "missing")
     if "pass" not in section:
         raise deck_error("plane.pass", f"missing (the launch's pass of the plane over the site: one of {PASSES})")
-    inclination = math.radians(_number("plane.inclination_deg", section["inclination_deg"], 0.0, 180.0))
+    inclination_deg = deck_number("plane.inclination_deg", section["inclination_deg"], minimum=0.0)
+    if inclination_deg > 180.0:
+        raise deck_error("plane.inclination_deg", f"expected an inclination within [0, 180] deg, got {inclination_deg!r}")
+    inclination = math.radians(inclination_deg)
     if section["pass"] not in PASSES:
         raise deck_error("plane.pass", f"expected one of {list(PASSES)}, got {section['pass']!r}"
                          f"{did_you_mean(section['pass'], PASSES)}")
@@ -80,15 +75,17 @@ def check(spec, section):
         if "epoch" not in spec.initial:
             raise deck_error("plane.raan_deg", "a RAAN names a plane only at a date: give initial.epoch (without "
                              "one, leave raan_deg out for the plane through the launch site at t0)")
-        raan = math.radians(_number("plane.raan_deg", section["raan_deg"]))
-    speed = _number("plane.insertion_speed", section["insertion_speed"], 0.0) if "insertion_speed" in section else None
+        raan = math.radians(deck_number("plane.raan_deg", section["raan_deg"]))
+    speed = (deck_number("plane.insertion_speed", section["insertion_speed"], minimum=0.0, exclusive=True)
+             if "insertion_speed" in section else None)
     return inclination, section["pass"] == "descending", raan, speed
 
 
 def with_plane_values(spec, earth_of):
     """``spec`` with every value that names the plane replaced by its number (degrees); ``earth_of()`` gives the
-    first event's Earth model (dated), built only where the plane is used. Unchanged where nothing names it; refused, naming the field, where a name is
-    unknown, is used outside a ``*_deg`` key, or needs what the section does not give."""
+    first event's Earth model (dated), built only where the plane is used. Unchanged where nothing names it;
+    refused, naming the field, where a name is unknown, is used outside a ``*_deg`` key, or needs what the section
+    does not give."""
     refs = references(spec)
     if not refs and spec.plane is None:
         return spec
@@ -101,11 +98,11 @@ def with_plane_values(spec, earth_of):
             raise deck_error(path, f"is {name!r}, an angle in degrees: give it to a *_deg key")
     inclination, descending, raan, speed = check(spec, spec.plane)
     earth = earth_of()
-    lat, lon, alt = (_number(f"initial.{k}", spec.initial.get(k)) for k in ("latitude_deg", "longitude_deg",
-                                                                            "altitude_m"))
+    lat, lon, alt = (deck_number(f"initial.{k}", spec.initial.get(k)) for k in ("latitude_deg", "longitude_deg",
+                                                                                "altitude_m"))
     phi, lam, rho = (float(x) for x in planes.site_direction(earth, math.radians(lat), math.radians(lon), alt))
     planes.check_direct_ascent("plane.inclination_deg", phi, inclination)
-    t0 = float(spec.initial.get("t0", 0.0))
+    t0 = deck_number("initial.t0", spec.initial.get("t0", 0.0))
     if raan is None:
         raan = float(planes.plane_raan(phi, lam, inclination, float(earth_angle(earth, t0)), descending))
     values = {"plane.inclination_deg": math.degrees(inclination), "plane.raan_deg": math.degrees(raan)}

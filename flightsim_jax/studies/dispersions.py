@@ -336,7 +336,8 @@ class LogNormal(Dispersion):
         return jnp.exp(self.mu + self.sigma * jax.random.normal(key, shape, dtype=float))
 
     def perturbation_moments(self):
-        return np.exp(self.mu + self.sigma ** 2 / 2), (np.exp(self.sigma ** 2) - 1.0) * np.exp(2 * self.mu + self.sigma ** 2)
+        mean = np.exp(self.mu + self.sigma ** 2 / 2)
+        return mean, (np.exp(self.sigma ** 2) - 1.0) * np.exp(2 * self.mu + self.sigma ** 2)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -44,7 +44,8 @@ import numpy as np
 from .._checks import InputError, deck_error, did_you_mean
 from ..dynamics.vector_field import SLOTS
 from ..executive.program import Program
-from ..mission.build import SECOND_BREAKPOINTS, build_mission, dated_with_plane, initial_state_of, launch_frame_of
+from ..mission.build import (SECOND_BREAKPOINTS, build_mission, dated_with_plane, initial_state_of,
+                             launch_frame_of)
 from ..mission.plane import references as plane_references
 from ..mission.spec import MissionSpec
 from ..tracking.deck import STATION_KEYS
@@ -440,10 +441,9 @@ def resolve(spec: MissionSpec, paths: Sequence[str], program: Program | None = N
     for i, (path, v0) in enumerate(zip(paths, nominal)):
         if path.startswith("initial."):
             _refuse_with_plane_values(spec, path)
-            flat0 = v0.reshape(-1)
-            steps = np.where(flat0 != 0.0, np.abs(flat0), 1.0) * _INITIAL_STEP
             initial_paths.append(i)
-            launch_i = _probe_initial(spec, path, v0, steps, base, keys, treedef, y0_leaves, base_program.models.earth)
+            launch_i = _probe_initial(spec, path, v0, _steps_of(path, v0), base, keys, treedef, y0_leaves,
+                                      base_program.models.earth)
             launch.extend(launch_i)
             fed[i] = tuple(sorted({".y0"} | {keys[j] for j, _, _ in launch_i}))
     linear_paths = [i for i in range(len(paths)) if i not in initial_paths]
@@ -612,7 +612,8 @@ def _probe_together(spec, items, base, keys, treedef, y0_leaves):
             sel = owner[j] == k
             per_item[k][leaf] = (tuple(pos[sel].tolist()), tuple(element[j][sel].tolist()), tuple(coef[sel].tolist()))
     entries = [[(leaf, *per_item[k][leaf]) for leaf in sorted(per_item[k])] for k in range(len(items))]
-    for k, y0_keys in enumerate(_initial_state_fed(dated_with_plane(spec).initial, entries, base, keys, treedef, y0_leaves)):
+    fed_initial = _initial_state_fed(dated_with_plane(spec).initial, entries, base, keys, treedef, y0_leaves)
+    for k, y0_keys in enumerate(fed_initial):
         entries[k].extend((leaf, (), (), ()) for leaf in y0_keys)
         entries[k].sort(key=lambda entry: entry[0])
     return entries
@@ -621,7 +622,8 @@ def _probe_together(spec, items, base, keys, treedef, y0_leaves):
 def _initial_state_fed(initial, entries, base, keys, treedef, y0_leaves):
     """Per item, the initial-state leaves it feeds through the first event's models (the liftoff mass of the mass
     model; the Earth model): the initial state re-derived from ``initial`` and the models with a unit change of
-    each of the item's elements, against the unchanged models."""
+    each of the item's elements, against the unchanged models. Eagerly, item by item: a few items cost less than
+    compiling a batched (``vmap``) or ``jit`` evaluation in a new process."""
     models_leaves = {i for i, k in enumerate(keys) if k.startswith(".models.")}
     y0_order = sorted(y0_leaves)
 
