@@ -297,7 +297,7 @@ def section_lincov(args, study):
     df = df[df["status"] == 0]
     x = df[list(lc.input_names)].to_numpy()
     s_x = np.cov(x.T)
-    names = list(OUTPUTS)  # final.*: the end of flight, one definition in both (montecarlo.END_OF_FLIGHT)
+    names = list(OUTPUTS)  # final.*: the end of flight, one definition in both (EventLog.end_of_flight)
     print(f"  {'output':<30} {'MC sigma':>12} {'+-':>9} {'LinCov':>12} {'ratio':>7} {'CRN ratio':>9}")
     outputs, gaps = {}, []
     for name, listed in zip(names, OUTPUTS):

@@ -288,3 +288,36 @@ def test_hung_mission_reports_status():
     res = run_mission(with_targets(program, jnp.array([NEVER])))
     assert int(res.status) == 1
     assert float(res.t_final) == pytest.approx(100.0)
+
+
+def test_event_log_reads_each_event_where_it_fired(flying_roving_secondary):
+    """``EventLog.at`` (the one reader of the log every study uses) finds each event in the slot it fired in, which
+    differs from run to run for the roving events, and reads the end of flight (``event = -1``) from the last slot
+    that fired: the flight's final state, at t⁺ whatever side is asked."""
+    program, _, batch, _ = flying_roving_secondary
+    index = np.asarray(batch.log.index)
+    runs = np.arange(index.shape[0])
+    # these events make no state jumps (t⁻ = t⁺): mark the t⁺ rows, so that reading the wrong side shows
+    log = eqx.tree_at(lambda lg: (lg.plus.r, lg.summary_plus["altitude"]), batch.log,
+                      (batch.log.plus.r + 1e3, batch.log.summary_plus["altitude"] + 1e3))
+    for k in range(len(program.layout.event_names)):
+        hit = index == k
+        fired_runs = np.flatnonzero(hit.any(axis=1))
+        slot = np.argmax(hit, axis=1)[fired_runs]
+        for side, states, summaries in (("minus", log.minus, log.summary_minus), ("plus", log.plus, log.summary_plus)):
+            state, summary, fired = jax.vmap(lambda one: one.at(k, side))(log)
+            np.testing.assert_array_equal(np.asarray(fired), hit.any(axis=1))
+            np.testing.assert_array_equal(np.asarray(state.r)[fired_runs], np.asarray(states.r)[fired_runs, slot])
+            np.testing.assert_array_equal(np.asarray(state.m)[fired_runs], np.asarray(states.m)[fired_runs, slot])
+            np.testing.assert_array_equal(np.asarray(summary["altitude"])[fired_runs],
+                                          np.asarray(summaries["altitude"])[fired_runs, slot])
+    for side in ("minus", "plus"):
+        end, summary, fired = jax.vmap(lambda one: one.at(-1, side))(batch.log)
+        assert np.all(np.asarray(fired))
+        np.testing.assert_array_equal(np.asarray(end.r), np.asarray(batch.y_final.r))
+        np.testing.assert_array_equal(np.asarray(end.v), np.asarray(batch.y_final.v))
+        end_marked = jax.vmap(lambda one: one.at(-1, side))(log)[0]
+        np.testing.assert_array_equal(np.asarray(end_marked.r), np.asarray(batch.y_final.r) + 1e3)
+    last = np.asarray(log.end_of_flight())
+    assert np.all(index[runs, last] >= 0) and np.all((last == index.shape[1] - 1) | (index[runs, np.minimum(
+        last + 1, index.shape[1] - 1)] < 0))

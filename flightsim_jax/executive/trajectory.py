@@ -86,6 +86,35 @@ class EventLog(eqx.Module):
         """The last slot that holds a fired event (slots fill in order)."""
         return jnp.maximum(jnp.sum(self.index >= 0, axis=-1) - 1, 0)
 
+    def end_of_flight(self):
+        """The slot of the end of flight, one definition for every study (the Monte Carlo's and LinCov's
+        ``final.*``, targeting's ``event = "end"``): its t⁺ state and summary are those of the last event that
+        fired. For a completed flight that is the state the flight ends in, ``MissionResult.y_final`` at
+        ``t_final`` (the executive carries the last event's t⁺ out of its loop), and it equals that event's t⁻
+        wherever the event makes no state jump (the seed's last event has no t⁰). For a failed flight (status ≠ 0)
+        it is the last event reached, not where the integration stopped (``t_final``). Batched logs: over the last
+        axis."""
+        return self.last_slot()
+
+    def at(self, event: int, side: str):
+        """``(state, summary, fired)`` of one flight's log at event ``event`` (input index), ``side`` ``"minus"``
+        (t⁻) or ``"plus"`` (t⁺): the State and the :data:`SUMMARY` values of the slot it fired in, and whether it
+        fired (the values are those of slot 0 if not). ``event = -1``: the end of flight (:meth:`end_of_flight`),
+        whose side is t⁺ whatever ``side`` says. Traceable; ``vmap`` it over a batch of logs."""
+        if side not in ("minus", "plus"):
+            raise ValueError(f"side: expected 'minus' or 'plus', got {side!r}")
+        slot, fired = self.slot(event)
+        side = "plus" if event < 0 else side
+        states, summary = (self.minus, self.summary_minus) if side == "minus" else (self.plus, self.summary_plus)
+        return jax.tree.map(lambda a: a[slot], states), {q: v[slot] for q, v in summary.items()}, fired
+
+    def slot(self, event: int):
+        """``(slot, fired)`` of event ``event`` (input index) as :meth:`at` reads them: ``event = -1`` is the end of
+        flight."""
+        if event < 0:
+            return self.end_of_flight(), jnp.asarray(True)
+        return self.slot_of(event)
+
 
 class MissionResult(eqx.Module):
     """Everything a mission run returns."""

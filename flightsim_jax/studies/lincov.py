@@ -52,23 +52,19 @@ def output_names(event_names: Sequence[str], quantities: Sequence[str] = SUMMARY
 def mission_outputs(program: Program, result: MissionResult, quantities: Sequence[str] = SUMMARY) -> jax.Array:
     """The outputs named by :func:`output_names` of one mission, as one vector: an event's values come from the
     log slot it fired in (NaN if it did not fire); ``final`` is the end of flight, t⁺ of the last event that fired
-    (the definition the Monte Carlo and targeting share: :data:`flightsim_jax.studies.montecarlo.END_OF_FLIGHT`)."""
+    (:meth:`~flightsim_jax.executive.trajectory.EventLog.end_of_flight`, the definition every study shares)."""
     log = result.log
-    n = len(program.layout.event_names)
     values = []
-    for k in range(n):
-        slot, fired = log.slot_of(k)
-
-        def at(x, fired=fired, slot=slot):
-            return jnp.where(fired, x[slot], jnp.nan)
-
+    for k in range(len(program.layout.event_names)):
+        fired = log.slot_of(k)[1]
         values.append(jnp.where(fired, result.event_time[k], jnp.nan)[None])
-        for side, state, summary in (("minus", log.minus, log.summary_minus), ("plus", log.plus, log.summary_plus)):
+        for side in ("minus", "plus"):
+            state, summary, _ = log.at(k, side)
             for part, _ in STATE_PARTS:
-                values.append(jnp.reshape(at(getattr(state, part)), -1))
-            values.append(jnp.stack([at(summary[q]) for q in quantities]))
-    last = log.last_slot()
-    values.append(jnp.stack([log.summary_plus[q][last] for q in quantities]))
+                values.append(jnp.where(fired, jnp.reshape(getattr(state, part), -1), jnp.nan))
+            values.append(jnp.where(fired, jnp.stack([summary[q] for q in quantities]), jnp.nan))
+    _, summary, _ = log.at(-1, "plus")
+    values.append(jnp.stack([summary[q] for q in quantities]))
     return jnp.concatenate(values)
 
 

@@ -22,8 +22,8 @@ One row per sample (:func:`row_columns`): ``sample``, ``chunk``, ``status`` (``e
 ``t_final`` [s]; every dispersed element (column = its deck path, ``[i]`` per array element; deck units); for
 every event ``NAME``: ``NAME.time`` [s] (NaN where it did not fire), ``NAME.steps`` (solver steps of the phase it
 ended), ``NAME.minus.Q`` and ``NAME.plus.Q`` for every ``Q`` of ``executive.trajectory.SUMMARY`` (SI units; the
-first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the end of flight (:data:`END_OF_FLIGHT`):
-every ``Q`` of ``SUMMARY`` there, and the two-body ``raan``, ``energy`` and ``angular_momentum``
+first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the end of flight
+(``EventLog.end_of_flight``): every ``Q`` of ``SUMMARY`` there, and the two-body ``raan``, ``energy`` and ``angular_momentum``
 (:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output grid is off in a
 study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
 
@@ -58,16 +58,10 @@ from .dispersions import DISTRIBUTIONS, DispersionSet, draw, draw_keys, prepare,
 FORMAT = 2
 """The study directory's layout: 2 keeps the deck as ``deck.json`` (1: ``spec.pkl``, no longer read)."""
 DECK_FILE = "deck.json"
-END_OF_FLIGHT = """The end of flight, one definition for the Monte Carlo's ``final.*``, LinCov's ``final.*``
-(:func:`flightsim_jax.studies.lincov.mission_outputs`) and targeting's ``event = "end"``: the t⁺ state and
-summary of the last event that fired (``EventLog.last_slot()``). For a completed flight it is the state the
-flight ends in, ``MissionResult.y_final`` at ``t_final`` (the executive carries the last event's t⁺ out of its
-loop), and equals that event's t⁻ wherever the event makes no state jump (the seed's last event has no t⁰). For a
-failed flight (status ≠ 0) it is the last event reached, not where the integration stopped (``t_final``)."""
 ELEMENTS = ("raan", "energy", "angular_momentum")
 """Two-body elements at the end of flight beyond ``SUMMARY`` (``final.*``; SI units, radians)."""
 FINAL = SUMMARY + ELEMENTS
-"""``final.*`` columns: the end of flight (:data:`END_OF_FLIGHT`)."""
+"""``final.*`` columns: the end of flight (``EventLog.end_of_flight``)."""
 
 
 class StudyError(InputError):
@@ -236,8 +230,8 @@ class ChunkRunner:
 
         def one(values, key):  # each sample its own trajectory key (its sensors' noise): dispersions.sample_key
             result = run_mission(sample_program(resolution, program, values, key))
-            end = result.log.last_slot()  # the end of flight (END_OF_FLIGHT)
-            return result, orbital_elements(result.log.plus.r[end], result.log.plus.v[end], mu)
+            end, _, _ = result.log.at(-1, "plus")
+            return result, orbital_elements(end.r, end.v, mu)
 
         self._block = jax.vmap(one)  # `lanes` samples
         self._compiled = None
@@ -320,7 +314,7 @@ def rows(runner: ChunkRunner, indices, chunk_index, values, result, elements) ->
         for q in SUMMARY:
             cols[f"{name}.minus.{q}"] = take(result.log.summary_minus[q]) if k > 0 else np.full(n, np.nan)
             cols[f"{name}.plus.{q}"] = take(result.log.summary_plus[q]) if k != last_op else np.full(n, np.nan)
-    end = np.maximum(np.sum(np.asarray(result.log.index) >= 0, axis=-1) - 1, 0)  # EventLog.last_slot, on the host
+    end = np.asarray(result.log.end_of_flight())
     for q in SUMMARY:
         cols[f"final.{q}"] = np.asarray(result.log.summary_plus[q], float)[np.arange(n), end]
     for q in ELEMENTS:

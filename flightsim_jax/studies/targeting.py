@@ -104,7 +104,7 @@ class Achieve:
     """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`, of
     :data:`STATE_QUANTITIES` or of :data:`JUMP_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁺ of the
-    last event that fired: ``studies.montecarlo.END_OF_FLIGHT``), unless the mission has an event named "end"
+    last event that fired: ``EventLog.end_of_flight``), unless the mission has an event named "end"
     (:func:`event_index`); ``desired`` and ``tolerance`` in the quantity's SI units."""
 
     quantity: str
@@ -388,33 +388,27 @@ def prepare(spec, problem: TargetingProblem, program=None) -> Prepared:
 
 
 def achieved_values(result, event, side, quantity, logged=True):
-    """The achieved quantities of a :class:`MissionResult`: per achieve, ``log.summary_minus/plus[quantity]`` of
-    the slot where ``event`` fired (found through ``log.index``), or t⁺ of the last slot that fired for the
-    end of flight (``studies.montecarlo.END_OF_FLIGHT``). Also returns whether every named event fired (nan
-    values where one did not). ``logged=False``: the summary quantities evaluated again from the logged state and
-    the models in force there (``EventLog.models_minus/plus``, which :mod:`~flightsim_jax.executive.derivatives`
-    logs), the values it differentiates."""
-    last = result.log.last_slot()
+    """The achieved quantities of a :class:`MissionResult`: per achieve, the quantity at ``side`` of the slot where
+    ``event`` fired, or at t⁺ of the end of flight (``event = -1``: ``EventLog.end_of_flight``). Also returns
+    whether every named event fired (nan values where one did not). ``logged=False``: the summary quantities
+    evaluated again from the logged state and the models in force there (``EventLog.models_minus/plus``, which
+    :mod:`~flightsim_jax.executive.derivatives` logs), the values it differentiates."""
+    log = result.log
     values, ok = [], []
     for k, s, q in zip(event, side, quantity):
-        minus = s == "minus" and k >= 0  # the end of flight: t⁺ of the last slot
-        table = result.log.summary_minus if minus else result.log.summary_plus
-        states = result.log.minus if minus else result.log.plus
-        if k < 0:
-            slot, fired = last, jnp.asarray(True)
-        else:
-            slot, fired = result.log.slot_of(k)
+        state, summary, fired = log.at(k, s)
         if q in JUMP_QUANTITIES:
-            minus_state, plus_state = (jax.tree.map(lambda a: a[slot], st) for st in (result.log.minus, result.log.plus))
-            value = JUMP_QUANTITIES[q](minus_state, plus_state)
+            slot, _ = log.slot(k)
+            value = JUMP_QUANTITIES[q](*(jax.tree.map(lambda a: a[slot], st) for st in (log.minus, log.plus)))
         elif q in STATE_QUANTITIES:
-            value = STATE_QUANTITIES[q](states.r[slot], states.v[slot])
+            value = STATE_QUANTITIES[q](state.r, state.v)
         elif logged:
-            value = table[q][slot]
+            value = summary[q]
         else:
-            models = result.log.models_minus if minus else result.log.models_plus
-            at = lambda tree: jax.tree.map(lambda a: a[slot], tree)  # noqa: E731
-            value = summary_value(q, jnp.where(fired, result.log.time[slot], 0.0), at(states), at(models))
+            slot, _ = log.slot(k)
+            models = log.models_minus if s == "minus" and k >= 0 else log.models_plus
+            value = summary_value(q, jnp.where(fired, log.time[slot], 0.0), state,
+                                  jax.tree.map(lambda a: a[slot], models))
         values.append(jnp.where(fired, value, jnp.nan))
         ok.append(fired)
     return jnp.stack(values), jnp.all(jnp.stack(ok))
