@@ -25,7 +25,6 @@ samples, with event root-finding). It says what a powered-flight second costs in
 
 import argparse
 import contextlib
-import dataclasses
 import os
 import statistics
 import sys
@@ -54,7 +53,7 @@ JSBSIM_SCRIPT = "scripts/J2461.xml"
 
 def _program():
     spec = load_deck(DECK)
-    return build_mission(dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0)))
+    return build_mission(spec.without_output_grid())
 
 
 def _with_keys(program, keys):

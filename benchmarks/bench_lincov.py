@@ -60,7 +60,7 @@ ENGINE_EVENTS = ("E1", "E3", "E4", "E6")  # where each stage's engine is set (st
 def deck_with_density_input(path):
     """The deck, output grid off, with ``density_scale = 1`` given at E1 (so that it has a deck path)."""
     spec = load_deck(path)
-    spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+    spec = spec.without_output_grid()
     events = list(spec.events)
     e1 = events[0]
     atm = e1.inputs["atmosphere"]

@@ -287,7 +287,7 @@ def section_lincov(args, study):
     from flightsim_jax.studies import montecarlo as M
     from flightsim_jax.studies.lincov import deck_lincov
 
-    spec = M.study_spec(load_deck(FOUR_STAGE))
+    spec = load_deck(FOUR_STAGE).without_output_grid()
     t = time.perf_counter()
     lc, _ = deck_lincov(spec)
     lincov_s = time.perf_counter() - t

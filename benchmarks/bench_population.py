@@ -20,7 +20,6 @@ results fetched). The load average is printed with every timing: the machine is 
 """
 
 import argparse
-import dataclasses
 import sys
 import time
 from importlib import resources
@@ -50,7 +49,7 @@ def load_program(deck):
     """The deck (a path, or the name of a bundled deck) compiled with the output grid off."""
     path = Path(deck) if Path(deck).exists() else resources.files("flightsim_jax").joinpath(f"missions/{deck}")
     spec = load_deck(path)
-    spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+    spec = spec.without_output_grid()
     return build_mission(spec)
 
 

@@ -8,7 +8,6 @@ without the output grid). CPU seconds are printed beside wall seconds: on a shar
 figure.
 """
 
-import dataclasses
 import sys
 import time
 from importlib import resources
@@ -35,7 +34,7 @@ DECK = resources.files("flightsim_jax").joinpath("missions/four_stage.toml")
 def _program(grid=True):
     spec = load_deck(DECK)
     if not grid:
-        spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+        spec = spec.without_output_grid()
     return build_mission(spec)
 
 

@@ -12,7 +12,6 @@ forward-mode and reverse-mode programs, the replayed flight and the recording ru
 deck's targeting compiles; no output grid. The finite differences fly the replayed flight.
 """
 
-import dataclasses
 from importlib import resources
 
 import equinox as eqx
@@ -87,7 +86,7 @@ def _gradient_program():
     """The bundled deck without its output grid (the solver settings as bundled: adaptive tsit5), as targeting
     builds it: the same structure, so the same compiled derivative programs."""
     spec = load_deck(DECK)
-    return build_mission(dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0)))
+    return build_mission(spec.without_output_grid())
 
 
 def _jacobian(problem, mode):

@@ -6,6 +6,7 @@ module-keyed tables the executive runs (DESIGN 4.4). Units: SI, angles in radian
 model parameter or initial-condition value may be given in degrees under the name ``<field>_deg``.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 EVENT_CLASSES = ("ordered_primary", "ordered_secondary", "roving_primary", "roving_secondary")
@@ -101,3 +102,8 @@ class MissionSpec:
     plane: dict | None = None  # the deck's [plane] table, as given (flightsim_jax.mission.plane reads it)
     tracking: tuple = ()  # ground stations, one dict per [[tracking.stations]] entry (deck keys, deck units); checked
     # and built into the tracking slot's GroundRadar by build_mission (flightsim_jax.tracking.radar)
+
+    def without_output_grid(self) -> "MissionSpec":
+        """The mission as a study flies it: no output grid (``output.dt = 0``). Studies read the event log, and a
+        mission without its grid is one structure for all of them: one compiled flight and one derivative program."""
+        return dataclasses.replace(self, output=dataclasses.replace(self.output, dt=0.0))

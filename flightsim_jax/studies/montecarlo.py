@@ -181,11 +181,6 @@ def versions() -> dict:
 # --- the compiled chunk ----------------------------------------------------------------------------
 
 
-def study_spec(spec: MissionSpec) -> MissionSpec:
-    """The deck as a study flies it: output grid off (``output.dt = 0``)."""
-    return dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
-
-
 class ChunkRunner:
     """The compiled chunk of a study: B samples' dispersed values -> their results.
 
@@ -215,7 +210,7 @@ class ChunkRunner:
 
     def __init__(self, spec: MissionSpec, chunk: int, devices=None, lanes: int = 4, dispersions=None):
         self.spec = spec
-        flown = study_spec(spec)
+        flown = spec.without_output_grid()
         self.program = build_mission(flown)
         self.dset: DispersionSet = prepare(flown, dispersions, self.program)
         self.devices = list(devices if devices is not None else jax.local_devices())

@@ -133,7 +133,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
     8 inputs)."""
     from ..mission.build import build_mission
 
-    spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))  # no output grid needed
+    spec = spec.without_output_grid()  # no output grid needed
     program = build_mission(spec)
     achieves = [parse_output(o) for o in outputs]
     # the achieve checks of targeting (quantity, event, side), with a dummy vary

@@ -254,7 +254,7 @@ def build_program(spec, program=None):
     from ..mission.build import build_mission
 
     if program is None:
-        spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
+        spec = spec.without_output_grid()
         program = build_mission(spec)
     return spec, program
 
