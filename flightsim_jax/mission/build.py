@@ -29,7 +29,7 @@ from ..executive.sampled import initial_discrete
 from ..executive.switch import Switch
 from ..registry import DEFAULTS, FIXED_SLOTS, MODELS
 from ..tracking.deck import radar_from_deck, table_output_names
-from . import _sequencing as seq
+from . import sequencing as seq
 from .criteria import DIRECTIONS
 from .quantities import ANGULAR_RATE_EXTRA
 from .plane import with_plane_values
