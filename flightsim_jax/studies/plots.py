@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..executive.trajectory import SUMMARY
-from .statistics import DegenerateCovariance, _frame, default_columns, ellipse, is_constant
+from .statistics import DegenerateCovariance, as_frame, default_columns, ellipse, is_constant
 
 ELLIPSES = (("3-sigma (98.89 %)", dict(sigma=3.0)), ("99.73 %", dict(probability=0.9973)))
 GROUND_ALTITUDE = 1.0
@@ -201,7 +201,7 @@ def write_figures(data, out, columns: Sequence[str] | None = None, *, event: str
     import pandas as pd
 
     plt = _pyplot()
-    df = _frame(data)
+    df = as_frame(data)
     if spec is None and not isinstance(data, pd.DataFrame):
         from .montecarlo import load_spec
 

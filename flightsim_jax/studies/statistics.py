@@ -26,7 +26,7 @@ THREE_SIGMA_2D = 1.0 - math.exp(-4.5)
 """Probability inside the "3σ" ellipse of a 2-D Gaussian: 0.98889."""
 
 
-def _frame(data, columns=None):
+def as_frame(data, columns=None):
     import pandas as pd
 
     if isinstance(data, pd.DataFrame):
@@ -58,7 +58,7 @@ def is_constant(x, scale: float = 0.0) -> bool:
 def status_table(data) -> dict:
     """``{"counts": {status name: count}, "failed": [(sample, status name), ...]}`` of a dataset (directory or
     DataFrame)."""
-    df = _frame(data, [])
+    df = as_frame(data, [])
     counts = {STATUS.get(int(c), f"status {c}"): int(n) for c, n in df["status"].value_counts().sort_index().items()}
     bad = df[df["status"] != 0]
     return {"counts": counts, "failed": [(int(s), STATUS.get(int(c), str(c))) for s, c in zip(bad["sample"],
@@ -86,7 +86,7 @@ def describe(data, columns: Sequence[str] | None = None, *, confidence: float = 
     """
     import pandas as pd
 
-    df = _frame(data, columns)
+    df = as_frame(data, columns)
     ok = df[df["status"] == 0]
     if columns is None:
         columns = default_columns([c for c in df.columns if c not in ("sample", "chunk", "status")])
@@ -252,7 +252,7 @@ def report(directory, columns: Sequence[str] | None = None, *, table=None) -> st
                      + " ".join(f"{_ci(r, f'p{q:g}'):>15}" for q in PERCENTILES))
     apo = [c for c in table.index if c.endswith(".plus.apoapsis_altitude") and table.loc[c, "n"] >= 3]
     if apo:
-        df = _frame(directory)
+        df = as_frame(directory)
         ok = df[df["status"] == 0]
         for c in apo[-1:]:
             lines += apsides_ellipse_lines(c.split(".")[0], ok[c], ok[c.replace("apoapsis", "periapsis")])
