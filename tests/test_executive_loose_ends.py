@@ -67,6 +67,33 @@ def test_orbits_needs_the_integrated_angle():
     assert "semi_major_axis" in available_quantities(Models(), y0)
 
 
+def test_state_quantities_are_quantities_like_any_other():
+    """Targeting's circle conditions, ``radial_velocity`` and ``horizontal_velocity`` (functions of the ECI state,
+    :data:`~flightsim_jax.mission.quantities.STATE_QUANTITIES`), are quantities criteria and outputs can name: from
+    r = (R, 0, 0) and a velocity V at a flight-path angle of 30 deg in the x-y plane they are V sin 30 deg and
+    V cos 30 deg, and the vector field's ``radius`` is R, to a few roundings (8 eps V: a dot product, a norm and a
+    division, each within 2 eps)."""
+    from flightsim_jax.dynamics import Models
+    from flightsim_jax.dynamics.state import State
+    from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs
+    from flightsim_jax.executive.phase import available_quantities
+    from flightsim_jax.mission.quantities import quantity_value
+
+    speed, gamma = 7500.0, math.radians(30.0)
+    y = State(r=jnp.array([R0, 0.0, 0.0]), v=jnp.array([speed * math.sin(gamma), speed * math.cos(gamma), 0.0]),
+              q=jnp.array([1.0, 0.0, 0.0, 0.0]), w=jnp.zeros(3), m=jnp.asarray(100.0))
+    models = Models()
+    assert {"radial_velocity", "horizontal_velocity", "radius"} <= set(available_quantities(models, y))
+    t = jnp.zeros(())
+    _, out = evaluate(t, y, models)
+    value = {n: float(quantity_value(n, t, y, out, flatten_outputs(out), models))
+             for n in ("radial_velocity", "horizontal_velocity", "radius")}
+    eps = np.finfo(float).eps
+    assert abs(value["radial_velocity"] - speed * math.sin(gamma)) <= 8 * eps * speed
+    assert abs(value["horizontal_velocity"] - speed * math.cos(gamma)) <= 8 * eps * speed
+    assert abs(value["radius"] - R0) <= 2 * eps * R0
+
+
 def test_event_bisection_has_a_known_iteration_count():
     """A criterion that jumps through zero (no |g| < atol anywhere): optimistix's own Bisection, which also waits
     for |g| < atol, runs to its iteration limit; the event root finder stops on the bracket width after

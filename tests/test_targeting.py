@@ -27,6 +27,7 @@ import pytest
 
 from flightsim_jax import InputError, cli
 from flightsim_jax.mission.deck import load_deck, parse_deck
+from flightsim_jax.mission.quantities import STATE_QUANTITIES
 from flightsim_jax.studies import dispersions as disp
 from flightsim_jax.studies import targeting as tg
 
@@ -408,7 +409,7 @@ def test_flightsim_target_prints_the_table_and_run_reproduces_it(bundled, bundle
         row = cli_out["events"][(a.event, "t+")]
         r = np.array([float(row[k]) for k in ("r_x", "r_y", "r_z")])
         v = np.array([float(row[k]) for k in ("v_x", "v_y", "v_z")])
-        flown.append(float(tg.STATE_QUANTITIES[a.quantity](r, v)))
+        flown.append(float(STATE_QUANTITIES[a.quantity](r, v)))
     gap = np.array(flown) - res.achieved
     reproduced_bound = ROUNDING_MARGIN * _rounding_walk(bundled)
     print(f"flown - targeted (radius [m], radial and horizontal velocity [m/s]): {gap}; bound {reproduced_bound}")

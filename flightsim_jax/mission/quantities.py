@@ -17,6 +17,7 @@ import re
 import jax.numpy as jnp
 
 from .._math.orbits import orbital_elements
+from .._math.quaternion import safe_norm
 
 ANGULAR_RATE_EXTRA = "angular_rate"
 """The integrated output ``|r x v| / r^2`` [rad/s]: the angle the radius vector has travelled [rad]. Missions
@@ -50,6 +51,26 @@ DERIVED = {
     "orbital_energy": _element("energy"),
 }
 """Derived quantities: name -> ``f(t, y, outputs, models)``."""
+
+STATE_QUANTITIES = {
+    "radius": lambda r, v: safe_norm(r),  # |r| [m], ECI
+    "radial_velocity": lambda r, v: jnp.dot(r, v) / safe_norm(r),  # r̂·v [m/s]
+    "horizontal_velocity": lambda r, v: safe_norm(v - (jnp.dot(r, v) / jnp.dot(r, r)) * r),  # |v - (r̂·v) r̂| [m/s]
+}
+"""Quantities of the ECI position and velocity alone, ``f(r, v)``: targeting computes them from the logged t⁻/t⁺
+state itself, and criteria and outputs name them like any other (``radius`` is also the vector field's output of
+the same name). Circular orbit of radius R: ``radius = R``, ``radial_velocity = 0``,
+``horizontal_velocity = sqrt(mu/R)``: three smooth conditions, where the apsides (or the eccentricity, a norm)
+have a kink at the circle that a Newton iteration cannot pass quadratically."""
+JUMP_QUANTITIES = {
+    "delta_v": lambda minus, plus: safe_norm(plus.v - minus.v),  # |v⁺ - v⁻| [m/s], ECI: the impulsive Δv at t⁰
+    "mass_drop": lambda minus, plus: minus.m - plus.m,  # m⁻ - m⁺ [kg]: jettison and delta_mass at t⁰
+}
+"""Quantities of the jump across an event, ``f(t⁻ state, t⁺ state)`` (targeting's achieves; ``side`` is ignored
+there, ``event`` cannot be the end): e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn events (an optimisation
+objective, :mod:`flightsim_jax.studies.optimization`)."""
+DERIVED.update({name: (lambda f: lambda t, y, out, models: f(y.r, y.v))(f) for name, f in STATE_QUANTITIES.items()
+                if name != "radius"})  # radius: the vector field's output
 
 NEEDS_EXTRA = {"orbits": ANGULAR_RATE_EXTRA}
 """Derived quantities that exist only when the state integrates the named extra."""

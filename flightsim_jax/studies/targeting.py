@@ -54,29 +54,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
-from .._math.quaternion import safe_norm
 from ..executive import derivatives
 from ..executive.trajectory import SUMMARY, record_steps, run_mission, summary_value
+from ..mission.quantities import JUMP_QUANTITIES, STATE_QUANTITIES
 
 from . import dispersions as disp
 from .paths import Resolution, deck_value, resolve, with_deck_value
 
-STATE_QUANTITIES = {
-    "radius": lambda r, v: safe_norm(r),  # |r| [m], ECI
-    "radial_velocity": lambda r, v: jnp.dot(r, v) / safe_norm(r),  # r̂·v [m/s]
-    "horizontal_velocity": lambda r, v: safe_norm(v - (jnp.dot(r, v) / jnp.dot(r, r)) * r),  # |v - (r̂·v) r̂| [m/s]
-}
-"""Achieve quantities computed from the logged t⁻/t⁺ state itself (ECI position and velocity), beside the logged
-summary quantities. Circular orbit of radius R: ``radius = R``, ``radial_velocity = 0``,
-``horizontal_velocity = sqrt(mu/R)``: three smooth conditions, where the apsides (or the eccentricity, a norm)
-have a kink at the circle that a Newton iteration cannot pass quadratically."""
-JUMP_QUANTITIES = {
-    "delta_v": lambda minus, plus: safe_norm(plus.v - minus.v),  # |v⁺ - v⁻| [m/s], ECI: the impulsive Δv at t⁰
-    "mass_drop": lambda minus, plus: minus.m - plus.m,  # m⁻ - m⁺ [kg]: jettison and delta_mass at t⁰
-}
-"""Achieve quantities that are jumps across an event (t⁻ to t⁺; ``side`` is ignored, ``event`` cannot be the end):
-e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn events (an optimisation
-objective, :mod:`flightsim_jax.studies.optimization`)."""
 QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES) + tuple(JUMP_QUANTITIES)
 
 METHODS = ("newton", "levenberg-marquardt")
