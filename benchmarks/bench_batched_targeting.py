@@ -7,7 +7,7 @@ Usage (from the repository root)::
 The deck's ``[targeting]`` section (the bundled deck: parking orbit 185 km and final orbit 20 000 km circular at
 insertion, six varies, six achieves) solved for every sample of its ``[[dispersions]]`` (the Monte Carlo study's
 draws, ``studies.dispersions.draw``) from the deck's values, by
-:func:`flightsim_jax.studies.targeting.solve_batched`: one compiled, vmapped ``value_and_jacobian``, batched
+:func:`flightsim_jax.studies.batched_targeting.solve_batched`: one compiled, vmapped ``value_and_jacobian``, batched
 Gauss-Newton steps, per-sample freezing. Reported: the converged fraction (the issue asks >= 99 %), the statuses
 of the rest, the distribution of accepted iterations, the samples still iterating after each batched pass (every
 pass costs the whole batch), compile and wall time, load average. Last line: ``BENCH_SUMMARY {...}`` (JSON).
@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 import flightsim_jax  # noqa: E402,F401  (turns on float64)
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
+from flightsim_jax.studies import batched_targeting as bt  # noqa: E402
 from flightsim_jax.studies import targeting as tg  # noqa: E402
 
 from _common import finish, load, report_environment, row  # noqa: E402
@@ -40,7 +41,7 @@ def main():
     args = ap.parse_args()
     env = report_environment()
     spec = load_deck(args.deck)
-    prep, dset = tg.prepare_batched(spec, tg.problem_from_deck(spec.targeting))
+    prep, dset = bt.prepare_batched(spec, tg.problem_from_deck(spec.targeting))
     print(f"{args.samples} samples, {len(dset.paths)} dispersed paths; {len(prep.paths)} varies, {len(prep.labels)} "
           f"achieves, Jacobian by {prep.mode} mode; load {load()}", flush=True)
     t = time.perf_counter()
@@ -48,7 +49,7 @@ def main():
     for c0 in range(0, args.samples, args.chunk):
         idx = np.arange(c0, min(c0 + args.chunk, args.samples))
         idx = np.concatenate([idx, np.full(args.chunk - idx.size, idx[-1])])  # pad the last chunk (one shape)
-        part = tg.solve_batched(prep, dset, seed=args.seed, indices=idx,
+        part = bt.solve_batched(prep, dset, seed=args.seed, indices=idx,
                                 callback=lambda k, a, m: print(f"  pass {k}: {a} samples iterating, max |r| {m:.3e} "
                                                                f"({time.perf_counter() - t:.0f} s, load {load()})",
                                                                flush=True))
@@ -58,7 +59,7 @@ def main():
               f"{time.perf_counter() - t:.0f} s (load {load()})", flush=True)
     res = merge(parts)
     wall = time.perf_counter() - t
-    print("\n" + tg.format_batched(res))
+    print("\n" + bt.format_batched(res))
     row("compile + first batched pass [s]", f"{res.compile_seconds:.0f}")
     row("wall, all passes [s]", f"{wall:.0f}   (load {load()})")
     row("per batched pass, after the compile [s]", f"{(wall - res.compile_seconds) / max(res.passes - 1, 1):.1f}"
@@ -68,7 +69,7 @@ def main():
         row(f"  worst |achieved - desired| of the converged, {label}", f"{w * a.tolerance:.3e}")
     bad = np.flatnonzero(~res.converged)
     for i in bad[:20]:
-        print(f"  sample {res.indices[i]}: {tg.BATCH_STATUS[int(res.status[i])]}, max |r| "
+        print(f"  sample {res.indices[i]}: {bt.BATCH_STATUS[int(res.status[i])]}, max |r| "
               f"{np.max(np.abs(res.residual[i])):.3g}")
     its = res.iterations[res.converged]
     finish("bench_batched_targeting", env, dict(

@@ -29,6 +29,7 @@ from flightsim_jax import InputError, cli
 from flightsim_jax.mission.deck import load_deck, parse_deck
 from flightsim_jax.mission.quantities import STATE_QUANTITIES
 from flightsim_jax.studies import dispersions as disp
+from flightsim_jax.studies import batched_targeting as bt
 from flightsim_jax.studies import targeting as tg
 
 MU = 3.986004418e14  # [m^3/s^2]
@@ -522,8 +523,8 @@ def batched(hohmann_spec):
     from flightsim_jax.studies import dispersions as disp
 
     dispersions = (disp.Normal("initial.speed", mode="scale", sigma=SPEED_SIGMA),)
-    prep, dset = tg.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
-    return prep, dset, tg.solve_batched(prep, dset, seed=11, samples=BATCH)
+    prep, dset = bt.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
+    return prep, dset, bt.solve_batched(prep, dset, seed=11, samples=BATCH)
 
 
 def test_batched_targeting_retargets_every_dispersed_sample(batched, hohmann_spec):
@@ -533,7 +534,7 @@ def test_batched_targeting_retargets_every_dispersed_sample(batched, hohmann_spe
     prep, _, res = batched
     speeds = np.asarray(res.dispersed[0])
     print(f"batched targeting of {BATCH} samples (compile + first pass {res.compile_seconds:.0f} s, total "
-          f"{res.seconds:.0f} s, load {os.getloadavg()}):\n" + tg.format_batched(res))
+          f"{res.seconds:.0f} s, load {os.getloadavg()}):\n" + bt.format_batched(res))
     assert res.mode == "forward" and res.values.shape == (BATCH, 2)
     assert np.all(res.converged), res.status
     assert np.all(np.abs(res.residual) <= 1.0)
@@ -615,9 +616,9 @@ def test_batched_reverse_mode_matches_batched_forward_mode(batched):
     moves = [(s, _ulp_moved(prep, j, k)) for j, k in BATCHED_ULP_MOVES for s in range(2)]
     samples = [0, 1] + [s for s, _ in moves]
     xs = [np.zeros(n), np.zeros(n)] + [x for _, x in moves]
-    rows = {"forward": _batched_rows(tg._batched_value_and_jacobian_forward, BATCH, prep, dset, samples, xs, values,
+    rows = {"forward": _batched_rows(bt._batched_value_and_jacobian_forward, BATCH, prep, dset, samples, xs, values,
                                      keys),
-            "reverse": _batched_rows(tg._batched_value_and_jacobian_reverse, 2, prep, dset, samples, xs, values,
+            "reverse": _batched_rows(bt._batched_value_and_jacobian_reverse, 2, prep, dset, samples, xs, values,
                                      keys)}
     resolution = {}
     for mode, (r, jac, status, fired) in rows.items():
@@ -650,7 +651,7 @@ def test_batched_targeting_flies_each_sample_with_its_monte_carlo_key(hohmann_sp
     from flightsim_jax.studies import dispersions as disp
 
     dispersions = (disp.Normal("initial.speed", mode="scale", sigma=SPEED_SIGMA),)
-    prep, dset = tg.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
+    prep, dset = bt.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
     seen = {}
 
     def recorder(x, values, keys, program, compiled, resolution):
@@ -659,9 +660,9 @@ def test_batched_targeting_flies_each_sample_with_its_monte_carlo_key(hohmann_sp
         return (jnp.zeros((b, m)), jnp.ones((b, m, x.shape[1])),
                 (jnp.zeros((b, m)), jnp.zeros(b, jnp.int32), jnp.ones(b, bool)))
 
-    monkeypatch.setattr(tg, "_batched_value_and_jacobian_forward", recorder)
+    monkeypatch.setattr(bt, "_batched_value_and_jacobian_forward", recorder)
     indices = np.array([3, 8, 5])
-    res = tg.solve_batched(prep, dset, seed=11, indices=indices)
+    res = bt.solve_batched(prep, dset, seed=11, indices=indices)
     assert np.all(res.converged)
     np.testing.assert_array_equal(np.asarray(seen["keys"]), np.asarray(disp.draw_keys(11, indices)))
     np.testing.assert_array_equal(np.asarray(seen["values"][0]), np.asarray(disp.draw(dset, 11, indices)[0]))
