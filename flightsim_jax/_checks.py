@@ -55,6 +55,22 @@ def deck_number(path, value, *, minimum=None, exclusive=False, integer=False):
     return int(value) if integer else float(value)
 
 
+def deck_table(path, value, allowed=None, required=()):
+    """``value`` checked to be a TOML table with only ``allowed`` keys (if given) and every ``required`` one
+    (``path`` "" for the document itself)."""
+    if not isinstance(value, dict):
+        raise deck_error(path or "deck", f"expected a table, got {value!r}")
+    if allowed is not None:
+        for key in value:
+            if key not in allowed:
+                raise deck_error(f"{path}.{key}" if path else key,
+                                 f"unknown key (allowed: {sorted(allowed)}){did_you_mean(key, allowed)}")
+    for key in required:
+        if key not in value:
+            raise deck_error(f"{path}.{key}" if path else key, "missing")
+    return value
+
+
 def did_you_mean(name, candidates) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``candidates`` to ``name`` (``difflib``), else ``""``."""
     if not isinstance(name, str):

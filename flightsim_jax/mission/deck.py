@@ -31,7 +31,7 @@ Layout (every key is checked; an unknown key is an error naming its path)::
 import tomllib
 from pathlib import Path
 
-from .._checks import InputError, deck_error, did_you_mean
+from .._checks import InputError, deck_error, deck_table
 from ..tracking.deck import STATION_KEYS, STATION_REQUIRED
 from .spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 
@@ -42,22 +42,6 @@ _CRITERION = {"quantity", "target", "direction", "scale", "since"}
 _EVENT_FIELDS = {"class": "event_class", "description": "description", "jettison": "jettison",
                  "delta_mass": "delta_mass", "delta_v": "delta_v", "delta_v_frame": "delta_v_frame"}
 """Deck key -> :class:`EventSpec` field, for the optional keys of an event."""
-
-
-def _table(path, value, allowed=None, required=()):
-    """``value`` checked to be a TOML table with only ``allowed`` keys (if given) and every ``required`` one
-    (``path`` "" for the document itself)."""
-    if not isinstance(value, dict):
-        raise deck_error(path or "deck", f"expected a table, got {value!r}")
-    if allowed is not None:
-        for key in value:
-            if key not in allowed:
-                raise deck_error(f"{path}.{key}" if path else key,
-                                 f"unknown key (allowed: {sorted(allowed)}){did_you_mean(key, allowed)}")
-    for key in required:
-        if key not in value:
-            raise deck_error(f"{path}.{key}" if path else key, "missing")
-    return value
 
 
 def _array_of_tables(path, value):
@@ -74,44 +58,44 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
     quantities and events) are checked by :func:`flightsim_jax.mission.build.build_mission`, which checks a
     :class:`MissionSpec` built in Python the same way.
     """
-    _table("", data, _TOP, required=("initial", "events"))
-    mission = _table("mission", data.get("mission", {}), {"name", "description"})
-    initial = _table("initial", data["initial"])
-    solver = _table("solver", data.get("solver", {}), SolverSpec.__dataclass_fields__)
-    output = dict(_table("output", data.get("output", {}), OutputSpec.__dataclass_fields__))
+    deck_table("", data, _TOP, required=("initial", "events"))
+    mission = deck_table("mission", data.get("mission", {}), {"name", "description"})
+    initial = deck_table("initial", data["initial"])
+    solver = deck_table("solver", data.get("solver", {}), SolverSpec.__dataclass_fields__)
+    output = dict(deck_table("output", data.get("output", {}), OutputSpec.__dataclass_fields__))
     if isinstance(output.get("quantities"), list):
         output["quantities"] = tuple(output["quantities"])
-    tables = _table("tables", data.get("tables", {}))
+    tables = deck_table("tables", data.get("tables", {}))
     events = []
     for k, ev in enumerate(_array_of_tables("events", data["events"])):
-        _table(f"events[{k}]", ev, _EVENT, required=("name",))
+        deck_table(f"events[{k}]", ev, _EVENT, required=("name",))
         name = ev["name"]
         path = f"events[{k}] ({name})" if isinstance(name, str) else f"events[{k}]"
         criteria = []
         for j, c in enumerate(_array_of_tables(f"{path}.criteria", ev.get("criteria", []))):
-            c = _table(f"{path}.criteria[{j}]", c, _CRITERION, required=("quantity", "target"))
+            c = deck_table(f"{path}.criteria[{j}]", c, _CRITERION, required=("quantity", "target"))
             criteria.append(CriterionSpec(**c))
         inputs = {}
-        for slot, inp in _table(f"{path}.inputs", ev.get("inputs", {})).items():
-            _table(f"{path}.{slot}", inp)
+        for slot, inp in deck_table(f"{path}.inputs", ev.get("inputs", {})).items():
+            deck_table(f"{path}.{slot}", inp)
             inputs[slot] = SlotInput(model=inp.get("model"), params={key: v for key, v in inp.items() if key != "model"})
         optional = {field: ev[key] for key, field in _EVENT_FIELDS.items() if key in ev}
         if isinstance(optional.get("delta_v"), list):
             optional["delta_v"] = tuple(optional["delta_v"])
         events.append(EventSpec(name=name, criteria=tuple(criteria), inputs=inputs, **optional))
-    tracking = _table("tracking", data.get("tracking", {}), {"stations"})
+    tracking = deck_table("tracking", data.get("tracking", {}), {"stations"})
     stations = []
     for i, st in enumerate(_array_of_tables("tracking.stations", tracking.get("stations", []))):
-        stations.append(dict(_table(f"tracking.stations[{i}]", st, STATION_KEYS, required=STATION_REQUIRED)))
+        stations.append(dict(deck_table(f"tracking.stations[{i}]", st, STATION_KEYS, required=STATION_REQUIRED)))
     from ..studies.dispersions import dispersions_from_deck  # the studies' section (checked there; run ignores it)
 
     return MissionSpec(
         name=mission.get("name", source), description=mission.get("description", ""), initial=dict(initial),
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
         dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
-        targeting=dict(_table("targeting", data["targeting"])) if "targeting" in data else None,
-        optimization=dict(_table("optimization", data["optimization"])) if "optimization" in data else None,
-        plane=dict(_table("plane", data["plane"])) if "plane" in data else None,
+        targeting=dict(deck_table("targeting", data["targeting"])) if "targeting" in data else None,
+        optimization=dict(deck_table("optimization", data["optimization"])) if "optimization" in data else None,
+        plane=dict(deck_table("plane", data["plane"])) if "plane" in data else None,
         tracking=tuple(stations),
     )
 

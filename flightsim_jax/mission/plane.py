@@ -19,7 +19,7 @@ model at t0, dated by ``initial.epoch`` where given). So a guidance law's ``targ
 import dataclasses
 import math
 
-from .._checks import deck_error, deck_number, did_you_mean
+from .._checks import deck_error, deck_number, deck_table, did_you_mean
 from ..environment.earth import earth_angle
 from ..gnc import planes
 
@@ -54,13 +54,7 @@ def references(spec):
 def check(spec, section):
     """The ``[plane]`` section's keys and values, checked (deck fields named): ``(inclination, descending, raan or
     None, insertion speed or None)``, angles in radians."""
-    if not isinstance(section, dict):
-        raise deck_error("plane", f"expected a table, got {section!r}")
-    for key in section:
-        if key not in KEYS:
-            raise deck_error(f"plane.{key}", f"unknown key (allowed: {sorted(KEYS)}){did_you_mean(key, KEYS)}")
-    if "inclination_deg" not in section:
-        raise deck_error("plane.inclination_deg", "missing")
+    deck_table("plane", section, KEYS, required=("inclination_deg",))
     if "pass" not in section:
         raise deck_error("plane.pass", f"missing (the launch's pass of the plane over the site: one of {PASSES})")
     inclination_deg = deck_number("plane.inclination_deg", section["inclination_deg"], minimum=0.0)

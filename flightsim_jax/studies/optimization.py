@@ -43,7 +43,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from .._checks import deck_error, did_you_mean
+from .._checks import deck_error, deck_number, deck_table, did_you_mean
 from . import targeting as tg
 from .targeting import END, JACOBIANS, Vary
 
@@ -157,7 +157,7 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
         equal = 26378137.0           # or lower = / upper =
         tolerance = 0.1              # [quantity units]
     """
-    tg._keys("optimization", section, _SECTION, ("vary", "objective"))
+    deck_table("optimization", section, _SECTION, ("vary", "objective"))
     method = section.get("method", "slsqp")
     if method not in METHODS:
         raise deck_error("optimization.method", f"expected one of {list(METHODS)}, got {method!r}"
@@ -169,7 +169,7 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
     it = section.get("max_iterations", 100)
     if not isinstance(it, int) or isinstance(it, bool) or it < 1:
         raise deck_error("optimization.max_iterations", f"expected an integer >= 1, got {it!r}")
-    ftol = tg._num("optimization.ftol", section.get("ftol", 1e-10), positive=True)
+    ftol = deck_number("optimization.ftol", section.get("ftol", 1e-10), minimum=0.0, exclusive=True)
 
     items = section["vary"]
     if not isinstance(items, list) or not items:
@@ -178,23 +178,23 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
     varies = []
     for i, item in enumerate(items):
         path = f"optimization.vary[{i}]"
-        tg._keys(path, item, _VARY, ("path",))
+        deck_table(path, item, _VARY, ("path",))
         args = dict(item)
         if "scale" in args:
-            args["scale"] = tg._num(f"{path}.scale", args["scale"], positive=True)
+            args["scale"] = deck_number(f"{path}.scale", args["scale"], minimum=0.0, exclusive=True)
         for key in ("lower", "upper"):
             if key in args:
-                args[key] = tg._num(f"{path}.{key}", args[key])
+                args[key] = deck_number(f"{path}.{key}", args[key])
         _strings(path, args, ("path",))
         varies.append(Vary(**args))
 
     obj = section["objective"]
-    tg._keys("optimization.objective", obj, _OBJECTIVE, ())
+    deck_table("optimization.objective", obj, _OBJECTIVE, ())
     sense = obj.get("sense", "minimize")
     if sense not in SENSES:
         raise deck_error("optimization.objective.sense", f"expected one of {list(SENSES)}, got {sense!r}"
                          f"{did_you_mean(str(sense), SENSES)}")
-    scale = tg._num("optimization.objective.scale", obj.get("scale", 1.0), positive=True)
+    scale = deck_number("optimization.objective.scale", obj.get("scale", 1.0), minimum=0.0, exclusive=True)
     single = {k: obj[k] for k in ("quantity", "event", "side") if k in obj}
     if "terms" in obj and single:
         raise deck_error("optimization.objective", "give either terms or quantity/event/side, not both")
@@ -209,10 +209,10 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
     terms = []
     for i, t in enumerate(raw_terms):
         path = "optimization.objective" + (f".terms[{i}]" if "terms" in obj else "")
-        tg._keys(path, t, _TERM, ("quantity",))
+        deck_table(path, t, _TERM, ("quantity",))
         args = dict(t)
         if "weight" in args:
-            args["weight"] = tg._num(f"{path}.weight", args["weight"])
+            args["weight"] = deck_number(f"{path}.weight", args["weight"])
         _strings(path, args, ("quantity", "event", "side"))
         terms.append(Term(**args))
 
@@ -223,12 +223,12 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
                          f"got {items!r}")
     for i, item in enumerate(items):
         path = f"optimization.constraint[{i}]"
-        tg._keys(path, item, _CONSTRAINT, ("quantity", "tolerance"))
+        deck_table(path, item, _CONSTRAINT, ("quantity", "tolerance"))
         args = dict(item)
-        args["tolerance"] = tg._num(f"{path}.tolerance", args["tolerance"], positive=True)
+        args["tolerance"] = deck_number(f"{path}.tolerance", args["tolerance"], minimum=0.0, exclusive=True)
         for key in ("equal", "lower", "upper"):
             if key in args:
-                args[key] = tg._num(f"{path}.{key}", args[key])
+                args[key] = deck_number(f"{path}.{key}", args[key])
         _strings(path, args, ("quantity", "event", "side"))
         constraints.append(Constraint(**args))
     return OptimizationProblem(tuple(varies), Objective(tuple(terms), sense, scale), tuple(constraints), method, it,

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError, deck_error, did_you_mean
+from .._checks import InputError, deck_error, deck_number, deck_table, did_you_mean
 from ..executive import derivatives
 from ..executive.trajectory import SUMMARY, record_steps, run_mission, summary_value
 from ..mission.quantities import JUMP_QUANTITIES, STATE_QUANTITIES
@@ -115,24 +115,6 @@ _VARY = {f.name for f in dataclasses.fields(Vary)}
 _ACHIEVE = {f.name for f in dataclasses.fields(Achieve)}
 
 
-def _keys(path, table, allowed, required):
-    if not isinstance(table, dict):
-        raise deck_error(path, f"expected a table, got {table!r}")
-    for key in table:
-        if key not in allowed:
-            raise deck_error(f"{path}.{key}", f"unknown key (allowed: {sorted(allowed)}){did_you_mean(key, allowed)}")
-    for key in required:
-        if key not in table:
-            raise deck_error(f"{path}.{key}", "missing")
-
-
-def _num(path, value, positive=False):
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
-    if not ok or (positive and value <= 0):
-        raise deck_error(path, f"expected a {'number > 0' if positive else 'finite number'}, got {value!r}")
-    return float(value)
-
-
 def problem_from_deck(section: dict) -> TargetingProblem:
     """The deck's ``[targeting]`` table -> :class:`TargetingProblem` (structure and plain values checked; paths,
     quantities and events are checked against the mission by :func:`prepare`)::
@@ -152,7 +134,7 @@ def problem_from_deck(section: dict) -> TargetingProblem:
         desired = 2.0e7
         tolerance = 1.0              # [quantity units]
     """
-    _keys("targeting", section, _SECTION, ("vary", "achieve"))
+    deck_table("targeting", section, _SECTION, ("vary", "achieve"))
     method = section.get("method", "newton")
     if method not in METHODS:
         raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {method!r}"
@@ -174,14 +156,14 @@ def problem_from_deck(section: dict) -> TargetingProblem:
                              f"got {items!r}")
         for i, item in enumerate(items):
             path = f"targeting.{kind}[{i}]"
-            _keys(path, item, allowed, required)
+            deck_table(path, item, allowed, required)
             args = dict(item)
             for key in ("scale", "tolerance"):
                 if key in args:
-                    args[key] = _num(f"{path}.{key}", args[key], positive=True)
+                    args[key] = deck_number(f"{path}.{key}", args[key], minimum=0.0, exclusive=True)
             for key in ("lower", "upper", "desired"):
                 if key in args:
-                    args[key] = _num(f"{path}.{key}", args[key])
+                    args[key] = deck_number(f"{path}.{key}", args[key])
             for key in ("path", "quantity", "event", "side"):
                 if key in args and not isinstance(args[key], str):
                     raise deck_error(f"{path}.{key}", f"expected a string, got {args[key]!r}")
