@@ -37,13 +37,14 @@ import flightsim_jax  # noqa: E402,F401  (turns on float64)
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
 from flightsim_jax.studies import optimization as op  # noqa: E402
 from flightsim_jax.studies import targeting as tg  # noqa: E402
+from flightsim_jax.studies import vary_achieve as va  # noqa: E402
 
 from _common import finish, load, report_environment, row  # noqa: E402
 
 
 def problem(spec, max_iterations, jacobian):
     t = tg.problem_from_deck(spec.targeting)
-    pitch = tuple(tg.Vary(f"events.{e}.guidance.pitch_deg", 1.0, -10.0, 10.0) for e in ("E6", "E8"))
+    pitch = tuple(va.Vary(f"events.{e}.guidance.pitch_deg", 1.0, -10.0, 10.0) for e in ("E6", "E8"))
     constraints = tuple(op.Constraint(a.quantity, a.tolerance, a.event, a.side, equal=a.desired) for a in t.achieve)
     return op.OptimizationProblem(t.vary + pitch, op.Objective((op.Term("mass", "E9", "plus"),), "maximize", 1.0),
                                   constraints, max_iterations=max_iterations, ftol=1e-6, jacobian=jacobian)

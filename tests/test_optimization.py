@@ -19,7 +19,7 @@ import pytest
 from flightsim_jax import InputError, cli
 from flightsim_jax.mission.deck import parse_deck
 from flightsim_jax.studies import optimization as op
-from flightsim_jax.studies import targeting as tg
+from flightsim_jax.studies import vary_achieve as va
 
 MU = 3.986004418e14  # [m^3/s^2]
 R1, R2 = 7.0e6, 4.2e7  # circular orbit radii [m]
@@ -119,8 +119,8 @@ def _problem(spec, **changes):
 
 
 @pytest.mark.parametrize("change, named", [
-    (dict(vary=(tg.Vary("events.burn3.delta_v[0]"),)), r"optimization\.vary\[0\]\.path: events\.burn3"),
-    (dict(vary=(tg.Vary("events.burn1.delta_v[0]", 100.0, lower=2400.0),)),
+    (dict(vary=(va.Vary("events.burn3.delta_v[0]"),)), r"optimization\.vary\[0\]\.path: events\.burn3"),
+    (dict(vary=(va.Vary("events.burn1.delta_v[0]", 100.0, lower=2400.0),)),
      r"optimization\.vary\[0\]: the bounds \[2400.0, None\] exclude the deck's value 2300.0"),
     (dict(objective=op.Objective((op.Term("delta_vv", "burn1"),))),
      r"optimization\.objective\.terms\[0\]\.quantity: unknown achieve quantity 'delta_vv'.*did you mean 'delta_v'"),

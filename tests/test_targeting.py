@@ -31,6 +31,7 @@ from flightsim_jax.mission.quantities import STATE_QUANTITIES
 from flightsim_jax.studies import dispersions as disp
 from flightsim_jax.studies import batched_targeting as bt
 from flightsim_jax.studies import targeting as tg
+from flightsim_jax.studies import vary_achieve as va
 
 MU = 3.986004418e14  # [m^3/s^2]
 R1, R2 = 7.0e6, 4.2e7  # circular orbit radii [m]
@@ -152,9 +153,9 @@ def _problem(spec, **changes):
 
 
 @pytest.mark.parametrize("vary, named", [
-    (tg.Vary("events.burn3.delta_v[0]"), "targeting.vary[0].path: events.burn3.delta_v[0]"),
-    (tg.Vary("solver.rtol"), "targeting.vary[0].path: solver.rtol"),
-    (tg.Vary("events.burn1.criteria[0].since"), "targeting.vary[0].path: events.burn1.criteria[0].since"),
+    (va.Vary("events.burn3.delta_v[0]"), "targeting.vary[0].path: events.burn3.delta_v[0]"),
+    (va.Vary("solver.rtol"), "targeting.vary[0].path: solver.rtol"),
+    (va.Vary("events.burn1.criteria[0].since"), "targeting.vary[0].path: events.burn1.criteria[0].since"),
 ])
 def test_unknown_or_static_path_is_refused(hohmann_spec, nothing_compiles, vary, named):
     with pytest.raises(InputError) as err:
@@ -163,7 +164,7 @@ def test_unknown_or_static_path_is_refused(hohmann_spec, nothing_compiles, vary,
 
 
 def test_unknown_achieve_quantity_is_refused(hohmann_spec, nothing_compiles):
-    bad = tg.Achieve("apoapsis_radus", 1.0, 1.0, event="burn2", side="minus")
+    bad = va.Achieve("apoapsis_radus", 1.0, 1.0, event="burn2", side="minus")
     with pytest.raises(InputError, match=r"targeting\.achieve\[1\]\.quantity: unknown achieve quantity "
                                          r"'apoapsis_radus'.*did you mean 'apoapsis_radius'"):
         tg.prepare(hohmann_spec, _problem(hohmann_spec, achieve=(tg.problem_from_deck(hohmann_spec.targeting).achieve[0],
@@ -171,7 +172,7 @@ def test_unknown_achieve_quantity_is_refused(hohmann_spec, nothing_compiles):
 
 
 def test_unknown_achieve_event_is_refused(hohmann_spec, nothing_compiles):
-    bad = tg.Achieve("apoapsis_radius", 1.0, 1.0, event="burn9")
+    bad = va.Achieve("apoapsis_radius", 1.0, 1.0, event="burn9")
     with pytest.raises(InputError, match=r"targeting\.achieve\[0\]\.event: unknown event 'burn9'"):
         tg.prepare(hohmann_spec, _problem(hohmann_spec, achieve=(bad,)))
 
@@ -180,15 +181,15 @@ def test_an_event_named_end_is_that_event():
     """``event = "end"`` is the end of flight, unless the mission has an event of that name (the Hohmann decks do):
     then it is that event, whose t⁻ and jumps can be achieved; without one, a jump at the end is refused."""
     named, unnamed = ("start", "burn1", "end"), ("start", "burn1", "burn2")
-    assert tg.quantity_layout("a", "radius", "end", "minus", named) == (2, "minus", "radius")
-    assert tg.quantity_layout("a", "delta_v", "end", "plus", named) == (2, "plus", "delta_v")
-    assert tg.quantity_layout("a", "radius", "end", "minus", unnamed) == (-1, "minus", "radius")
+    assert va.quantity_layout("a", "radius", "end", "minus", named) == (2, "minus", "radius")
+    assert va.quantity_layout("a", "delta_v", "end", "plus", named) == (2, "plus", "delta_v")
+    assert va.quantity_layout("a", "radius", "end", "minus", unnamed) == (-1, "minus", "radius")
     with pytest.raises(InputError, match=r"a\.event: 'delta_v' is a jump across an event \(t⁻ to t⁺\): name the"):
-        tg.quantity_layout("a", "delta_v", "end", "plus", unnamed)
+        va.quantity_layout("a", "delta_v", "end", "plus", unnamed)
 
 
 def test_bounds_excluding_the_start_are_refused(hohmann_spec, nothing_compiles):
-    vary = (tg.Vary("events.burn1.delta_v[0]", 100.0, lower=2100.0, upper=2500.0),)
+    vary = (va.Vary("events.burn1.delta_v[0]", 100.0, lower=2100.0, upper=2500.0),)
     with pytest.raises(InputError, match=r"targeting\.vary\[0\]: the bounds \[2100.0, 2500.0\] exclude the deck's "
                                          r"value 2000.0 of events.burn1.delta_v\[0\]"):
         tg.prepare(hohmann_spec, _problem(hohmann_spec, vary=vary))
@@ -215,7 +216,7 @@ def hohmann_reverse(hohmann_spec):
     """Three varies (the two burns and the first burn's mass drop, which no achieved quantity depends on: the
     burns are impulsive velocity changes) for two achieves: the Jacobian by reverse mode."""
     problem = _problem(hohmann_spec, vary=tg.problem_from_deck(hohmann_spec.targeting).vary
-                       + (tg.Vary("events.burn1.delta_mass", 1.0),))
+                       + (va.Vary("events.burn1.delta_mass", 1.0),))
     prep = tg.prepare(hohmann_spec, problem)
     return prep, tg.value_and_jacobian(prep, np.zeros(3))
 

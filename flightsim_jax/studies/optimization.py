@@ -44,8 +44,10 @@ import numpy as np
 import scipy.optimize
 
 from .._checks import deck_error, deck_number, deck_table, did_you_mean
+from ..mission.quantities import JUMP_QUANTITIES
 from . import targeting as tg
-from .targeting import END, JACOBIANS, Vary
+from . import vary_achieve as va
+from .vary_achieve import END, JACOBIANS, Vary
 
 SENSES = ("minimize", "maximize")
 METHODS = ("slsqp",)
@@ -66,7 +68,7 @@ class Term:
 
     @property
     def label(self) -> str:
-        side = "" if self.quantity in tg.JUMP_QUANTITIES else ("-" if self.side == "minus" else "+")
+        side = "" if self.quantity in JUMP_QUANTITIES else ("-" if self.side == "minus" else "+")
         where = "end" if self.event == END else f"{self.event}{side}"
         return f"{self.quantity}@{where}"
 
@@ -278,7 +280,7 @@ def check(spec, problem: OptimizationProblem, names) -> list:
     quantity, event and side, the method and the Jacobian mode. InputError naming the ``optimization.*`` field;
     returns each term's then each constraint's ``(event slot, side, quantity)``. :func:`prepare` and ``flightsim
     validate`` both run it."""
-    tg.check_varies(spec, problem.vary, "optimization")
+    va.check_varies(spec, problem.vary, "optimization")
     obj = problem.objective
     if obj.sense not in SENSES:
         raise deck_error("optimization.objective.sense", f"expected one of {list(SENSES)}, got {obj.sense!r}")
@@ -288,11 +290,11 @@ def check(spec, problem: OptimizationProblem, names) -> list:
         raise deck_error("optimization.objective.terms", "missing (at least one term)")
     layout = []
     for i, t in enumerate(obj.terms):
-        layout.append(tg.quantity_layout(f"optimization.objective.terms[{i}]", t.quantity, t.event, t.side, names))
+        layout.append(va.quantity_layout(f"optimization.objective.terms[{i}]", t.quantity, t.event, t.side, names))
     for i, c in enumerate(problem.constraints):
         path = f"optimization.constraint[{i}]"
         _check_constraint(path, c)
-        layout.append(tg.quantity_layout(path, c.quantity, c.event, c.side, names))
+        layout.append(va.quantity_layout(path, c.quantity, c.event, c.side, names))
     if problem.method not in METHODS:
         raise deck_error("optimization.method", f"expected one of {list(METHODS)}, got {problem.method!r}")
     if problem.jacobian not in JACOBIANS:
@@ -306,10 +308,10 @@ def prepare(spec, problem: OptimizationProblem, program=None) -> Prepared:
     grid, as for targeting."""
     import jax.numpy as jnp
 
-    spec, program = tg.build_program(spec, program)
+    spec, program = va.build_program(spec, program)
     layout = check(spec, problem, program.layout.event_names)
-    resolution, start, scale, lower, upper = tg.resolve_varies(spec, problem.vary, program, "optimization")
-    mode = tg.choose_mode(problem.jacobian, len(problem.vary), len(layout))
+    resolution, start, scale, lower, upper = va.resolve_varies(spec, problem.vary, program, "optimization")
+    mode = va.choose_mode(problem.jacobian, len(problem.vary), len(layout))
     m = len(layout)
     compiled = tg._Compiled(resolution, jnp.asarray(start), jnp.asarray(scale), jnp.zeros(m), jnp.ones(m),
                             tuple(k for k, _, _ in layout), tuple(s for _, s, _ in layout),

@@ -171,7 +171,8 @@ def targets(df, spec=None, event: str | None = None) -> tuple:
     dispersed flight's); otherwise the t⁺ apoapsis and periapsis altitude at ``event`` (default: the last event
     with both apsides logged, e.g. an orbit insertion), without a target (none without such an event)."""
     if spec is not None and spec.targeting is not None:
-        from .targeting import END, problem_from_deck
+        from .targeting import problem_from_deck
+        from .vary_achieve import END
 
         names = {e.name for e in spec.events}
         found, notes = [], []

@@ -22,12 +22,13 @@ from .._checks import InputError, deck_error, did_you_mean
 from ..executive import derivatives
 from ..executive.trajectory import record_steps
 from . import targeting as tg
+from . import vary_achieve as va
 from .paths import resolve_accepted
 
 DEFAULT_OUTPUTS = ("apoapsis_altitude@end", "periapsis_altitude@end")
 
 
-def parse_output(text: str) -> tg.Achieve:
+def parse_output(text: str) -> va.Achieve:
     """``QUANTITY@EVENT`` (t⁺), ``QUANTITY@EVENT-`` (t⁻) or ``QUANTITY@end`` -> an :class:`~.targeting.Achieve`
     (desired 0, tolerance 1: the derivative of the quantity itself)."""
     if text.count("@") != 1:
@@ -35,7 +36,7 @@ def parse_output(text: str) -> tg.Achieve:
     q, where = text.split("@")
     side = "minus" if where.endswith("-") else "plus"
     event = where.rstrip("-+")
-    return tg.Achieve(q, 0.0, 1.0, event=event, side=side)
+    return va.Achieve(q, 0.0, 1.0, event=event, side=side)
 
 
 def numeric_paths(spec) -> list[str]:
@@ -120,10 +121,10 @@ def _program_of(values, program, resolution: tg.Resolution):
 
 
 def _outputs_of(result, o: _Outputs):
-    return tg.achieved_values(result, o.event, o.side, o.quantity, logged=False)[0]
+    return va.achieved_values(result, o.event, o.side, o.quantity, logged=False)[0]
 
 
-_achieved = eqx.filter_jit(lambda result, o: tg.achieved_values(result, o.event, o.side, o.quantity))
+_achieved = eqx.filter_jit(lambda result, o: va.achieved_values(result, o.event, o.side, o.quantity))
 
 
 def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, mode="reverse") -> SensitivityTable:
@@ -139,10 +140,10 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
     # the achieve checks of targeting (quantity, event, side), with a dummy vary
     names = program.layout.event_names
     for i, a in enumerate(achieves):
-        if a.quantity not in tg.QUANTITIES:
-            raise deck_error(f"--of[{i}]", f"unknown quantity {a.quantity!r} (quantities: {list(tg.QUANTITIES)})"
-                             f"{did_you_mean(a.quantity, tg.QUANTITIES)}")
-        if tg.event_index(a.event, names) is None:
+        if a.quantity not in va.QUANTITIES:
+            raise deck_error(f"--of[{i}]", f"unknown quantity {a.quantity!r} (quantities: {list(va.QUANTITIES)})"
+                             f"{did_you_mean(a.quantity, va.QUANTITIES)}")
+        if va.event_index(a.event, names) is None:
             raise deck_error(f"--of[{i}]", f"unknown event {a.event!r} (events: {list(names)} or 'end')")
     paths = numeric_paths(spec) if paths is None else list(paths)
     t0 = time.perf_counter()
@@ -152,7 +153,7 @@ def sensitivities(spec, outputs=DEFAULT_OUTPUTS, paths=None, *, progress=None, m
     if progress:
         progress(f"{len(good)} inputs resolved ({len(skipped)} refused) in {resolve_s:.1f} s; "
                  f"differentiating {len(achieves)} outputs by {mode} mode …")
-    o = _Outputs(tuple(tg.event_index(a.event, names) for a in achieves),
+    o = _Outputs(tuple(va.event_index(a.event, names) for a in achieves),
                  tuple(a.side for a in achieves), tuple(a.quantity for a in achieves))
     values = np.array([float(np.asarray(v)) for v in resolution.nominal])
     t1 = time.perf_counter()
