@@ -5,8 +5,8 @@ paths, scales, bounds), an :class:`Objective` (a weighted sum of achieved quanti
 final mass, the propellant used = mass at one event's t⁺ less mass at another's, the total impulsive Δv = the sum
 of ``delta_v`` over the burn events) and :class:`Constraint` s (an achieved quantity equal to a value, or above /
 below bounds, each with a tolerance in its own units). Every quantity is an *achieved quantity* exactly as
-targeting defines it (:func:`~flightsim_jax.studies.targeting.quantity_layout`,
-:func:`~flightsim_jax.studies.targeting.achieved_values`): a logged summary quantity, a state quantity or a jump
+targeting reads it (:func:`~flightsim_jax.studies.vary_achieve.quantity_layout`,
+:func:`~flightsim_jax.studies.vary_achieve.achieved_values`): a logged summary quantity, a state quantity or a jump
 across an event, at an event's t⁻/t⁺ or at the end of flight.
 
 **One compiled function.** The objective's terms and the constraints' quantities are stacked into one vector
@@ -276,7 +276,7 @@ def _check_constraint(path, c: Constraint):
 
 def check(spec, problem: OptimizationProblem, names) -> list:
     """Check ``problem`` against the deck (``names``: the mission's event names) without resolving its paths: the
-    varies (:func:`~flightsim_jax.studies.targeting.check_varies`), the objective, each term's and constraint's
+    varies (:func:`~flightsim_jax.studies.vary_achieve.check_varies`), the objective, each term's and constraint's
     quantity, event and side, the method and the Jacobian mode. InputError naming the ``optimization.*`` field;
     returns each term's then each constraint's ``(event slot, side, quantity)``. :func:`prepare` and ``flightsim
     validate`` both run it."""
