@@ -81,6 +81,7 @@ def probe(checkout: str, repeats: int) -> dict:
         return program, c1 - c0, cpu() - c1
 
     spec = load_deck(os.path.join(checkout, "flightsim_jax", "missions", "four_stage.toml"))
+    # MissionSpec.without_output_grid, written out: a base checkout may predate it
     spec = dataclasses.replace(spec, output=dataclasses.replace(spec.output, dt=0.0))
     program = build_mission(spec)
     out = {"checkout": checkout}

@@ -94,9 +94,9 @@ def _reference_moments(lower, upper):
 @pytest.mark.parametrize("lower, upper", [(9.0, 10.0), (-12.0, -10.0), (20.0, 21.0), (30.0, 31.0), (1e3, 1e3 + 1),
                                           (-3.0, 3.0), (-1.0, 2.5), (-1e-3, 2e-3), (0.0, 1.0)])
 def test_exact_moments_far_out(lower, upper):
-    """The moments the linear covariance takes (:meth:`~flightsim_jax.studies.dispersions.TruncatedNormal.perturbation_moments`) to
-    1e-12 (scipy's truncnorm variance, ``E z^2 - mean^2``, cancels there: 4e-9 off at [20, 21], negative at
-    [1000, 1001])."""
+    """The moments the linear covariance takes
+    (:meth:`~flightsim_jax.studies.dispersions.TruncatedNormal.perturbation_moments`) to 1e-12 (scipy's truncnorm
+    variance, ``E z^2 - mean^2``, cancels there: 4e-9 off at [20, 21], negative at [1000, 1001])."""
     m_ref, v_ref = _reference_moments(lower, upper)
     d = _dispersion(lower, upper, sigma=0.5, mean=2.0)
     m, v = d.perturbation_moments()

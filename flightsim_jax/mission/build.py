@@ -183,7 +183,7 @@ def _check_initial(ini):
                 raise deck_error(path, f"expected a latitude within [-90, 90] deg, got {value!r}")
         else:
             deck_number(path, value, **{"number": {}, "positive": dict(minimum=0.0, exclusive=True),
-                                    "non-negative": dict(minimum=0.0)}[kind])
+                                        "non-negative": dict(minimum=0.0)}[kind])
     for key in INITIAL_REQUIRED:
         if key not in ini:
             raise deck_error(f"initial.{key}", "missing")

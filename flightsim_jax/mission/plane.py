@@ -59,7 +59,8 @@ def check(spec, section):
         raise deck_error("plane.pass", f"missing (the launch's pass of the plane over the site: one of {PASSES})")
     inclination_deg = deck_number("plane.inclination_deg", section["inclination_deg"], minimum=0.0)
     if inclination_deg > 180.0:
-        raise deck_error("plane.inclination_deg", f"expected an inclination within [0, 180] deg, got {inclination_deg!r}")
+        raise deck_error("plane.inclination_deg",
+                         f"expected an inclination within [0, 180] deg, got {inclination_deg!r}")
     inclination = math.radians(inclination_deg)
     if section["pass"] not in PASSES:
         raise deck_error("plane.pass", f"expected one of {list(PASSES)}, got {section['pass']!r}"

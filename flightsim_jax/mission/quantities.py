@@ -67,8 +67,8 @@ JUMP_QUANTITIES = {
     "mass_drop": lambda minus, plus: minus.m - plus.m,  # m⁻ - m⁺ [kg]: jettison and delta_mass at t⁰
 }
 """Quantities of the jump across an event, ``f(t⁻ state, t⁺ state)`` (targeting's achieves; ``side`` is ignored
-there, ``event`` cannot be the end): e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn events (an optimisation
-objective, :mod:`flightsim_jax.studies.optimization`)."""
+there, ``event`` cannot be the end): e.g. the total impulsive Δv of a mission is the sum of ``delta_v`` over its burn
+events (an optimisation objective, :mod:`flightsim_jax.studies.optimization`)."""
 DERIVED.update({name: (lambda f: lambda t, y, out, models: f(y.r, y.v))(f) for name, f in STATE_QUANTITIES.items()
                 if name != "radius"})  # radius: the vector field's output
 

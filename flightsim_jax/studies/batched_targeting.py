@@ -102,11 +102,11 @@ def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, m
     Monte Carlo study's draws and trajectory keys, :func:`~.dispersions.sample_program`) from the deck's values, all
     under one ``vmap``.
 
-    One compiled, vmapped :func:`_jacobian` (``jacfwd``/``jacrev`` as ``prep.mode``) evaluates the whole
-    population per pass; the Gauss-Newton step is batched (``jnp.linalg.lstsq`` under ``vmap``). Per sample: a
-    trial point is accepted when its residual norm drops (then a new full step from its Jacobian), else the step is
-    halved (``max_halvings`` times, then "stalled"); a sample freezes once converged (every ``|r_i| <= 1``), stalled
-    or failed, and its later evaluations are at its frozen point. The iteration budget: ``max_passes`` batched
+    One compiled, vmapped :func:`~.targeting.flight_residual_and_jacobian` (``jacfwd``/``jacrev`` as
+    ``prep.mode``) evaluates the whole population per pass; the Gauss-Newton step is batched (``jnp.linalg.lstsq``
+    under ``vmap``). Per sample: a trial point is accepted when its residual norm drops (then a new full step from
+    its Jacobian), else the step is halved (``max_halvings`` times, then "stalled"); a sample freezes once converged
+    (every ``|r_i| <= 1``), stalled or failed, and its later evaluations are at its frozen point. The iteration budget: ``max_passes`` batched
     evaluations (default ``2 x max_iterations``) and ``max_iterations`` accepted steps per sample.
     ``callback(pass, active, max_abs_residual)`` after each pass."""
     if indices is None:

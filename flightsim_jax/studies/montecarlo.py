@@ -23,9 +23,9 @@ One row per sample (:func:`row_columns`): ``sample``, ``chunk``, ``status`` (``e
 every event ``NAME``: ``NAME.time`` [s] (NaN where it did not fire), ``NAME.steps`` (solver steps of the phase it
 ended), ``NAME.minus.Q`` and ``NAME.plus.Q`` for every ``Q`` of ``executive.trajectory.SUMMARY`` (SI units; the
 first event has no t⁻ and the last ordered primary no t⁺: NaN); ``final.Q`` the end of flight
-(``EventLog.end_of_flight``): every ``Q`` of ``SUMMARY`` there, and the two-body ``raan``, ``energy`` and ``angular_momentum``
-(:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output grid is off in a
-study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
+(``EventLog.end_of_flight``): every ``Q`` of ``SUMMARY`` there, and the two-body ``raan``, ``energy`` and
+``angular_momentum`` (:func:`flightsim_jax._math.orbits.orbital_elements` about the gravity model's mu). The output
+grid is off in a study (``output.dt = 0``): the time history of one sample comes from :func:`rerun_sample`.
 
 Progress (tqdm: samples/s, ETA) is reported per chunk from outside the compiled program, and the program is
 compiled with ``EQX_ON_ERROR=nan`` semantics, so that the persistent compilation cache (``jax_compilation_cache_

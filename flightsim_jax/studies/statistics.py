@@ -27,6 +27,8 @@ THREE_SIGMA_2D = 1.0 - math.exp(-4.5)
 
 
 def as_frame(data, columns=None):
+    """``data`` as a pandas DataFrame: a DataFrame as it is, else a study directory read by
+    :func:`~.montecarlo.load_dataset` (only ``sample``, ``status`` and ``columns``, where given)."""
     import pandas as pd
 
     if isinstance(data, pd.DataFrame):

@@ -231,9 +231,10 @@ def _residual(x, program, c: _Compiled, adjoint, steps):
 
 def flight_residual_and_jacobian(x, program, c: _Compiled, mode):
     """``(r, J, aux)`` at ``x``, as one traceable function (:mod:`.batched_targeting` vmaps it). The mission is flown
-    once with the deck's step control, which gives r (what ``flightsim run`` of the targeted deck flies) and records the steps; J is the derivative of the flight on those
-    steps (``run_mission(steps=)``), so that ``jacfwd`` and ``jacrev`` differentiate the same discrete flight (an
-    adaptive flight's step sequence moves with the last bits of the arithmetic, and so would its derivatives)."""
+    once with the deck's step control, which gives r (what ``flightsim run`` of the targeted deck flies) and
+    records the steps; J is the derivative of the flight on those steps (``run_mission(steps=)``), so that
+    ``jacfwd`` and ``jacrev`` differentiate the same discrete flight (an adaptive flight's step sequence moves with
+    the last bits of the arithmetic, and so would its derivatives)."""
     flown, record = record_steps(_program_at(x, program, c))
     r, aux = _residuals_of(flown, c)
     if mode == "forward":
