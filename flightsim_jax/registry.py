@@ -23,7 +23,7 @@ MODELS = {
                  "pitch_over": gd.PitchOver, "zero_lift": gd.ZeroLift, "linear_tangent": gd.LinearTangent,
                  "pitch_program": gd.PitchProgram, "velocity_required": gd.VelocityRequired,
                  "velocity_required_terminal": gd.TerminalVelocityRequired,
-                 "ascent": peg.AscentGuidance},
+                 "ascent": peg.AscentGuidance, "ascent_terminal": peg.TerminalAscentGuidance},
     "control": {"null": control.NullControl, "pi_rate_discrete": control.DiscretePIRate,
                 "tvc_autopilot": control.AttitudeAutopilot},
     "propulsion": {"null": prop.NullPropulsion, "rocket": prop.RocketEngine,

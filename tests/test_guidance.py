@@ -37,6 +37,7 @@ from flightsim_jax.gnc import (  # noqa: E402
     Navigation,
     PitchOver,
     PitchProgram,
+    TerminalAscentGuidance,
     TerminalVelocityRequired,
     VelocityRequired,
     VerticalRise,
@@ -321,6 +322,10 @@ REGISTRY = {
                          ORBIT_NAV),
     "TerminalVelocityRequired": (TerminalVelocityRequired(q_eci_ref=Q_REF, target_radius=TARGET_RADIUS, thrust=1.4e5,
                                                           isp=320.0, throttle=0.9), ORBIT_NAV),
+    "TerminalAscentGuidance": (TerminalAscentGuidance(q_eci_ref=Q_REF, target_radius=TARGET_RADIUS, target_speed=7850.0,
+                                                      thrust=1.4e5, isp=320.0, target_flight_path_angle=0.005,
+                                                      steer_plane=0.7, target_inclination=0.6, target_raan=0.3,
+                                                      throttle=0.9), ORBIT_NAV),
 }
 W = jnp.asarray(np.random.default_rng(0).normal(size=(3, 3)))
 

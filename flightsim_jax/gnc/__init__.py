@@ -31,5 +31,5 @@ from .guidance import (
 )
 from .imu import IMU as IMU
 from .navigation import StrapdownIMU as StrapdownIMU
-from .peg import AscentGuidance as AscentGuidance
+from .peg import AscentGuidance as AscentGuidance, TerminalAscentGuidance as TerminalAscentGuidance
 from .sensors import NullSensors as NullSensors

@@ -44,11 +44,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._checks import check_index, check_positive, check_scalars, fail, is_concrete
-from .._math.quaternion import safe_norm, safe_unit
+from .._checks import check_index, check_positive, check_scalars, check_unit_quaternion, fail, is_concrete
+from .._math.quaternion import rotate, safe_norm, safe_unit
 from ..vehicle.propulsion import G0
-from ._base import AbstractGuidance
-from .guidance import _param, _steering_command
+from ._base import AbstractGuidance, GuidanceCommand
+from .guidance import _param, _steering_command, rocket_time_to_go, steering_angles
 
 
 def stage_burns(dv, mass, stage, thrust, isp, ignition_mass, burnout_mass):
@@ -97,6 +97,27 @@ def orbit_normal(inclination, raan):
     ``raan`` [rad] (measured in the ECI equator from ECI x): ``(sin i sin Ω, -sin i cos Ω, cos i)``."""
     si = jnp.sin(inclination)
     return jnp.stack([si * jnp.sin(raan), -si * jnp.cos(raan), jnp.cos(inclination)])
+
+
+def steered_normal(nav, steer_plane, inclination, raan):
+    """The unit normal (ECI) a law steers into: the current orbit normal ``unit(r x v)`` blended with the
+    target plane's (:func:`orbit_normal`) by ``steer_plane`` (0: the current plane, 1: the target plane)."""
+    current = safe_unit(jnp.cross(nav.r_eci, nav.v_eci))
+    return safe_unit((1.0 - steer_plane) * current + steer_plane * orbit_normal(inclination, raan))
+
+
+def target_velocity_to_be_gained(r, v, i_h, target_radius, target_speed, gamma):
+    """The velocity to be gained [m/s] (ECI) to be on the target orbit of the insertion point (radius
+    ``target_radius`` [m], speed ``target_speed`` [m/s], flight-path angle ``gamma`` [rad]) in the plane of unit
+    normal ``i_h``, at the current position ``r`` [m]: ``v_req - v`` with ``v_req = V sin(gamma) i_r + (r_t V
+    cos(gamma) / |r|) i_t`` (the target's radial rate and its angular momentum; ``i_r`` the unit of ``r`` in
+    the plane, ``i_t = i_h x i_r``). At the target radius this is the insertion velocity itself; for a circle
+    (``V = sqrt(mu / r_t)``, ``gamma = 0``) it is :func:`~flightsim_jax.gnc.guidance.circle_velocity_to_be_gained`
+    in that plane. The out-of-plane velocity is part of it, so a cut-off on it nulls the plane error too."""
+    i_r = safe_unit(r - jnp.dot(r, i_h) * i_h)
+    i_t = jnp.cross(i_h, i_r)
+    v_req = target_speed * jnp.sin(gamma) * i_r + target_radius * target_speed * jnp.cos(gamma) / safe_norm(r) * i_t
+    return v_req - v
 
 
 def upfg(r, v, mu, mass, stage, thrust, isp, ignition_mass, burnout_mass, target_radius, target_speed, gamma,
@@ -172,9 +193,9 @@ class AscentGuidance(AbstractGuidance):
     iteration oscillate. ``converged`` is 1 when the last pass changed t_go by less than ``tolerance``
     (relative; PEGAS uses 1e-2).
 
-    Terminal: ``lambda_dot`` grows like ``1/t_go`` as the position constraint tightens; a mission ends
-    the law before its last seconds (the bundled deck hands the last stage to :class:`VelocityRequired`,
-    whose own terminal phase is frozen; or freeze on ``guidance.t_go`` as that law does).
+    Terminal: ``lambda_dot`` grows like ``1/t_go`` as the position constraint tightens, so the law is not
+    flown to cut-off: an event on ``guidance.t_go`` falling through a few seconds selects
+    :class:`TerminalAscentGuidance` (the steering frozen, the cut-off on the law's own target).
     Outputs: ``v_go``, ``t_go``, ``v_go_axial``, ``pitch``/``yaw`` of body x in local NED, ``converged``.
     References: module docstring.
     """
@@ -216,12 +237,62 @@ class AscentGuidance(AbstractGuidance):
             fail("AscentGuidance.passes", f"must be an integer >= 1 (got {self.passes!r})")
 
     def __call__(self, nav):
-        current = safe_unit(jnp.cross(nav.r_eci, nav.v_eci))
-        target = orbit_normal(self.target_inclination, self.target_raan)
-        normal = safe_unit((1.0 - self.steer_plane) * current + self.steer_plane * target)
+        normal = steered_normal(nav, self.steer_plane, self.target_inclination, self.target_raan)
         out = upfg(nav.r_eci, nav.v_eci, nav.mu, nav.mass, self.stage, self.throttle * self.thrust, self.isp,
                    self.ignition_mass, self.burnout_mass, self.target_radius, self.target_speed,
                    self.target_flight_path_angle, self.passes, normal)
         hist = out["t_go_history"]
         converged = jnp.abs(hist[-1] - hist[-2]) < self.tolerance * jnp.abs(hist[-1])
         return _steering_command(nav, out["direction"], self.throttle, out["v_go"], out["t_go"], converged)
+
+
+@final
+class TerminalAscentGuidance(AbstractGuidance):
+    """Terminal phase of :class:`AscentGuidance`: the thrust direction frozen, a single monotone cut-off on the
+    law's own target (radius, speed, flight-path angle and plane, whatever orbit they make).
+
+    ``q_eci_body = q_eci_ref``: in a deck ``q_eci_ref = "event_attitude"``, the attitude at t⁻ of the selecting
+    event (an event on ``guidance.t_go`` falling through a few seconds), so the command is continuous there.
+    ``v_go`` [m/s] (ECI) is :func:`target_velocity_to_be_gained` into the plane of :func:`steered_normal`; ``t_go``
+    [s] the rocket equation on ``|v_go|`` with the burning stage's ``throttle thrust`` [N] and ``isp`` [s] (the
+    values the flight software assumes); ``v_go_axial = v_go . x_body`` [m/s]. With the thrust along the frozen
+    ``x_body`` and gravity nearly balanced by the turn of ``v_req`` with the position (near the target orbit),
+    ``v_go_axial`` falls at about the thrust acceleration, whatever the thrust-to-weight ratio: the cut-off
+    criterion ``guidance.v_go_axial`` falling through 0 crosses once, where the velocity along the thrust axis
+    equals the required one. The plane error left at cut-off is what the frozen direction cannot null in the
+    last seconds (the out-of-plane part of ``v_go`` across the axis).
+
+    Outputs: as :class:`AscentGuidance` (``converged`` is 1). Reference: the terminal freeze of Shuttle UPFG
+    and Saturn's IGM (module docstring; Chandler & Smith, J. Spacecraft 4 (1967) 898).
+    """
+
+    q_eci_ref: jnp.ndarray = _param()  # frozen attitude (body -> ECI), (4,)
+    target_radius: jnp.ndarray = _param()  # [m]
+    target_speed: jnp.ndarray = _param()  # [m/s]
+    thrust: jnp.ndarray = _param()  # vacuum thrust of the burning stage the flight software assumes [N]
+    isp: jnp.ndarray = _param()  # its vacuum Isp [s]
+    target_flight_path_angle: jnp.ndarray = _param(0.0)  # [rad]
+    steer_plane: jnp.ndarray = _param(0.0)  # as AscentGuidance
+    target_inclination: jnp.ndarray = _param(0.0)  # [rad]
+    target_raan: jnp.ndarray = _param(0.0)  # [rad]
+    throttle: jnp.ndarray = _param(1.0)  # [-]
+
+    def __check_init__(self):
+        check_unit_quaternion("TerminalAscentGuidance.q_eci_ref", self.q_eci_ref)
+        check_scalars(self, "target_radius", "target_speed", "thrust", "isp", "target_flight_path_angle",
+                      "steer_plane", "target_inclination", "target_raan", "throttle")
+        for name in ("target_radius", "target_speed", "thrust", "isp", "throttle"):
+            check_positive(f"TerminalAscentGuidance.{name}", getattr(self, name))
+        if is_concrete(self.steer_plane) and not 0.0 <= float(self.steer_plane) <= 1.0:
+            fail("TerminalAscentGuidance.steer_plane", f"must be 0 (current plane) to 1 (target plane) (got "
+                                                       f"{float(self.steer_plane)})")
+
+    def __call__(self, nav):
+        normal = steered_normal(nav, self.steer_plane, self.target_inclination, self.target_raan)
+        v_go = target_velocity_to_be_gained(nav.r_eci, nav.v_eci, normal, self.target_radius, self.target_speed,
+                                            self.target_flight_path_angle)
+        t_go = rocket_time_to_go(safe_norm(v_go), nav.mass, self.throttle * self.thrust, self.isp)
+        axis = rotate(self.q_eci_ref, jnp.array([1.0, 0.0, 0.0]))
+        pitch, yaw = steering_angles(nav.q_eci_ned, axis)
+        return GuidanceCommand(self.q_eci_ref, jnp.asarray(self.throttle, dtype=float), v_go, safe_norm(v_go), t_go,
+                               jnp.dot(v_go, axis), pitch, yaw, jnp.ones(()))

@@ -142,6 +142,10 @@ def _check_plain_fields(spec, names):
             _string(f"{cpath}.quantity", c.quantity, what="a quantity name")
             deck_number(f"{cpath}.target", c.target)
             _string(f"{cpath}.direction", c.direction, DIRECTIONS, "direction")
+            if c.quantity == "guidance.t_go" and c.direction == "falling" and not c.target > 0.0:
+                raise deck_error(f"{cpath}.target", f"a terminal threshold on guidance.t_go must be positive seconds "
+                                                    f"(t_go falls to 0 at the cut-off, which it never crosses; got "
+                                                    f"{c.target!r})")
             deck_number(f"{cpath}.scale", c.scale, minimum=0.0, exclusive=True)
             if c.since is not None:
                 _string(f"{cpath}.since", c.since, names, "event name")
