@@ -1,14 +1,15 @@
 """UPFG's terminal phase (:class:`flightsim_jax.gnc.peg.TerminalAscentGuidance`): an upper stage flown by
 :class:`~flightsim_jax.gnc.peg.AscentGuidance` until ``t_go`` falls through the freeze threshold, then with the
-thrust direction frozen at the attitude of that instant until ``v_go_axial`` falls through zero. The target is
-not a circle (200 km, 60 m/s above circular speed, climbing at 0.3 deg) in a plane turned 0.4 deg from the
-ignition plane; the starts are mid-burn states and an ignition at thrust-to-weight 0.8, which must loft.
+thrust direction frozen along the velocity to be gained at that instant (a deck's ``q_eci_ref = "event_v_go"``)
+until ``v_go_axial`` falls through zero. The target is not a circle (200 km, 60 m/s above circular speed,
+climbing at 0.3 deg) in a plane turned 0.4 deg from the ignition plane; the starts are mid-burn states and an
+ignition at thrust-to-weight 0.8, which must loft.
 
-Vacuum, point-mass gravity, non-rotating Earth: the insertion error is then the guidance's alone (the model the
-law assumes is the one flown). Its error model: over the frozen ``t_f`` seconds the direction misses the ideal
-(turning) one by about ``omega t_f / 2`` (``omega`` the steering rate at the freeze), which leaves a velocity error
-of about ``a_T t_f (omega t_f / 2) / 2``, across the axis, and a position error of that times ``t_f / 3``; the
-cut-off nulls the velocity along the axis to the solver's tolerance."""
+Vacuum, point-mass gravity, non-rotating Earth: the insertion error is then the guidance's alone. Its error model:
+thrust along the frozen axis gains no velocity across it, and at the freeze ``v_go`` lies along the axis, so the
+velocity to be gained at the cut-off is what changed ``v_go`` across the axis over the ``t_f`` frozen seconds:
+gravity less the turn of ``v_req`` with the position, ``|g - V^2 cos^2(gamma) / r|`` (0.143 m/s^2 at this target),
+radial, so nearly across the near-horizontal axis."""
 
 import jax
 
@@ -24,6 +25,7 @@ from flightsim_jax._math.quaternion import rotate  # noqa: E402
 from flightsim_jax.dynamics.kinematics import ThreeDOFAttitude  # noqa: E402
 from flightsim_jax.dynamics.vector_field import evaluate  # noqa: E402
 from flightsim_jax.environment.earth import EllipsoidalEarth  # noqa: E402
+from flightsim_jax.executive.trajectory import velocity_frame  # noqa: E402
 from flightsim_jax.environment.gravity import PointMassGravity  # noqa: E402
 from flightsim_jax.gnc.peg import AscentGuidance, TerminalAscentGuidance  # noqa: E402
 from flightsim_jax.mission.criteria import criterion  # noqa: E402
@@ -98,28 +100,23 @@ def flights():
     def fly(r, v, m, inclination, raan):
         models = _models(inclination, raan)
         y0 = fs.State(r, v, jnp.array([1.0, 0.0, 0.0, 0.0]), jnp.zeros(3), m)
-        ts = jnp.linspace(0.0, 1.0, 401) * 1500.0
-        burn = fs.simulate(models, y0, 1500.0, ts=ts, outputs=("q_eci_body",),
+        burn = fs.simulate(models, y0, 1500.0, outputs=(),
                            stop=criterion("guidance.t_go", FREEZE, "falling", scale=10.0))
-        axes = jax.vmap(lambda q: rotate(q, unit_x))(burn.outputs["q_eci_body"])
-        flown = jnp.all(jnp.isfinite(axes), axis=1)
-        turn = jnp.arccos(jnp.clip(jnp.sum(axes[1:] * axes[:-1], axis=1), -1.0, 1.0)) / (ts[1] - ts[0])
-        max_rate = jnp.max(jnp.where(flown[1:] & flown[:-1], turn, 0.0))
         t_f, y_f = burn.t_final, burn.y_final
-        q_freeze = evaluate(t_f, y_f, models)[1].guidance.q_eci_body
+        q_upfg = evaluate(t_f, y_f, models)[1].guidance.q_eci_body
+        v_go_f = evaluate(t_f, y_f, _terminal(models, q_upfg))[1].guidance.v_go  # the attitude does not enter v_go
+        q_freeze = velocity_frame(y_f.r, v_go_f)  # a deck's q_eci_ref = "event_v_go"
         terminal = _terminal(models, q_freeze)
-        q_after = evaluate(t_f, y_f, terminal)[1].q_eci_body
         coast = fs.simulate(terminal, y_f, t_f + 60.0, t0=t_f, outputs=("guidance.v_go_axial",),
                             stop=criterion("guidance.v_go_axial", 0.0, "falling", scale=10.0))
         t_c = coast.t_final
         grid = t_f + (t_c - t_f) * jnp.linspace(0.0, 1.0, GRID)
         axial = fs.simulate(terminal, y_f, t_c, t0=t_f, ts=grid, outputs=("guidance.v_go_axial",))
         at_cut = evaluate(t_c, coast.y_final, terminal)[1].guidance
-        law_v_go = evaluate(t_f, y_f, terminal)[1].guidance.v_go
         return dict(status=(burn.status, coast.status), r=coast.y_final.r, v=coast.y_final.v, m=coast.y_final.m,
                     r_freeze=y_f.r, v_freeze=y_f.v, axis=rotate(q_freeze, unit_x), axial_cut=at_cut.v_go_axial,
-                    law_v_go=law_v_go,
-                    t_freeze=t_f, t_cut=t_c, q_before=q_freeze, q_after=q_after, max_rate=max_rate,
+                    law_v_go=v_go_f, upfg_axis=rotate(q_upfg, unit_x),
+                    t_freeze=t_f, t_cut=t_c,
                     v_go_axial=axial.outputs["guidance.v_go_axial"])
 
     out = jax.jit(jax.vmap(fly))(r0, v0, m0, incl, raan)
@@ -130,6 +127,19 @@ def flights():
     out["along"] = np.sum(v_go * out["axis"], axis=1)
     out["v_go_cut"] = _v_go(out["r"], out["v"], out["normal"])
     return out
+
+
+def _drift_rate(r, v, normal):
+    """``d v_go / dt`` less the thrust [m/s^2] at states ``r``, ``v`` (rows): the turn of ``v_req`` as the position
+    moves (``d i_r / dt = (v_t / r) i_t``, ``d i_t / dt = -(v_t / r) i_r``, and ``d(1/r)/dt``) less gravity."""
+    i_r = r - np.sum(r * normal, axis=1, keepdims=True) * normal
+    i_r /= np.linalg.norm(i_r, axis=1, keepdims=True)
+    i_t = np.cross(normal, i_r)
+    rn = np.linalg.norm(r, axis=1, keepdims=True)
+    v_r, v_t = np.sum(v * i_r, axis=1, keepdims=True), np.sum(v * i_t, axis=1, keepdims=True)
+    h_t = R_T * V_T * np.cos(GAMMA_T)
+    turn = (V_T * np.sin(GAMMA_T) * v_t / rn - h_t * v_r / rn**2) * i_t - h_t * v_t / rn**2 * i_r
+    return turn + MU * r / rn**3
 
 
 def _v_go(r, v, normal):
@@ -146,15 +156,13 @@ def test_cut_off_lands_on_the_target(flights):
     """From every start (mid-burn, and an ignition at thrust-to-weight 0.8) the cut-off puts the stage on the
     target: radius, speed, flight-path angle and plane.
 
-    Error model (the module docstring's, made exact): the frozen axis gains no velocity across itself, so the
-    velocity to be gained at the cut-off is the part of ``v_go`` across the axis at the freeze, changed over the
-    ``t_f`` frozen seconds only by gravity less the turn of ``v_req`` with the position, ``|g - V^2 cos^2(gamma) /
-    r|`` = 0.143 m/s^2 at the target: ``|v_go(cut)| <= |v_go(freeze) x axis| + t_f * 0.143``. Measured: 0.10, 0.017,
-    0.76 and 0.031 m/s against 0.42, 0.47, 0.91 and 0.50. The insertion errors follow from it: speed, flight-path
-    angle (times V) and plane (times V) each within ``|v_go(cut)|`` (plus ``V cos(gamma) dr / r``, 2e-4 m/s), the
-    radius within ``t_f |v_go(cut)|`` (the error over the whole frozen phase; measured 0.16 m at most). Worst
-    measured: 0.16 m, 0.69 m/s, 0.0019 deg, 0.0012 deg (the start 160 km up at 6.5 km/s and 2 deg, whose 102 s
-    burn must climb 40 km: UPFG's steering turns at 2.3 deg/s before the freeze)."""
+    Error model (module docstring): ``|v_go(cut)| = |integral over the frozen t_f of the across-axis part of d v_go /
+    dt less the thrust|`` (``_drift_rate``), by the trapezoid rule from the freeze and cut-off states: 0.146-0.237
+    m/s, matched to 0.02-0.13 % (the rule's error over 2 s of a slowly turning rate); bound 0.5 %. The insertion
+    errors follow from it: speed, flight-path angle (times V) and plane (times V) each within ``|v_go(cut)|`` (plus
+    ``V cos(gamma) dr / r`` = 2e-4 m/s), the radius within ``t_f |v_go(cut)|`` (the velocity error over the whole
+    frozen phase). Measured worst: 0.23 m, 0.13 m/s, 0.0017 deg of flight-path angle, 1.7e-4 deg of plane. Broken
+    on purpose, v_req without its radial rate or the terminal law in the current plane, this fails."""
     assert np.all(flights["status"][0] == 1) and np.all(flights["status"][1] == 1)  # both phases ended on the criterion
     r, v = flights["r"], flights["v"]
     rn, vn = np.linalg.norm(r, axis=1), np.linalg.norm(v, axis=1)
@@ -164,17 +172,20 @@ def test_cut_off_lands_on_the_target(flights):
     plane = np.arccos(np.clip(np.sum(h * flights["normal"], axis=1), -1, 1))
     t_f = flights["t_cut"] - flights["t_freeze"]
     residual = np.linalg.norm(flights["v_go_cut"], axis=1)
-    drift = abs(MU / R_T**2 - (V_T * np.cos(GAMMA_T)) ** 2 / R_T)
+    axis = flights["axis"]
+    mean_rate = 0.5 * (_drift_rate(flights["r_freeze"], flights["v_freeze"], flights["normal"])
+                       + _drift_rate(r, v, flights["normal"]))
+    drift = t_f * np.linalg.norm(mean_rate - np.sum(mean_rate * axis, axis=1, keepdims=True) * axis, axis=1)
     print("radius", rn - R_T, "speed", vn - V_T, "gamma [deg]", np.rad2deg(gamma - GAMMA_T), "plane [deg]",
-          np.rad2deg(plane), "max steering rate [deg/s]", np.rad2deg(flights["max_rate"]), "mass at cut-off",
-          flights["m"], "frozen for", t_f, "v_go across the axis at the freeze", flights["across"],
-          "|v_go| at the cut-off", residual, "drift", drift * t_f)
+          np.rad2deg(plane), "mass at cut-off", flights["m"], "frozen for", t_f, "v_go across the axis at the freeze",
+          flights["across"], "|v_go| at the cut-off", residual, "drift", drift)
     assert np.all(flights["m"] > BURNOUT)  # cut off by guidance, not burnout
     # the law's v_go is the target's (here computed independently) to rounding: ulp(7.8 km/s) = 9e-13 m/s
     independent = _v_go(flights["r_freeze"], flights["v_freeze"], flights["normal"])
     assert np.max(np.abs(flights["law_v_go"] - independent)) < 1e-10
-    assert np.all(residual <= flights["across"] + drift * t_f)
-    floor = 2e-4  # V cos(gamma) |dr| / r at |dr| = 0.16 m [m/s]
+    assert np.all(flights["across"] < 1e-9)  # the frozen axis is v_go's direction
+    assert np.all(np.abs(residual - drift) <= 5e-3 * drift)
+    floor = 2e-4  # V cos(gamma) |dr| / r at |dr| = 0.2 m [m/s]
     assert np.all(np.abs(vn - V_T) <= residual + floor)
     assert np.all(np.abs(gamma - GAMMA_T) * V_T <= residual + floor)
     assert np.all(plane * V_T <= residual + floor)
@@ -194,16 +205,14 @@ def test_cut_off_criterion_crosses_zero_once(flights):
     assert np.all(np.abs(flights["axial_cut"]) < 2e-10)
 
 
-def test_no_steering_step_at_the_freeze(flights):
-    """The frozen attitude is the UPFG command at the freeze instant (the ``event_attitude`` of a deck), so the
-    thrust direction has no step there, and UPFG's steering has not swung away from ``v_go`` before it: at the
-    freeze the axis is within 1.5 deg of ``v_go`` (measured 0.81 deg at most; the failure this guards against
-    left it more than 90 deg away)."""
-    dot = np.abs(np.sum(flights["q_before"] * flights["q_after"], axis=1))
-    assert np.all(1.0 - dot < 1e-14)
-    off_axis = np.rad2deg(np.arctan2(flights["across"], flights["along"]))
-    print("angle between the frozen axis and v_go [deg]", off_axis)
-    assert np.all(off_axis < 1.5)
+def test_the_freeze_step_is_the_last_steering_angle_of_upfg(flights):
+    """The one step of the thrust direction is at the freeze: from UPFG's command ``u(0)`` to ``v_go``'s direction,
+    the angle the linear-tangent steering would still have turned through over the remaining burn, small because
+    UPFG has not swung away from ``v_go`` before the freeze (measured at most 0.81 deg; the failure this guards
+    against left the steering more than 90 deg away). Bound 1.5 deg."""
+    step = np.rad2deg(np.arccos(np.clip(np.sum(flights["upfg_axis"] * flights["axis"], axis=1), -1.0, 1.0)))
+    print("freeze step [deg]", step)
+    assert np.all(step < 1.5)
 
 
 @pytest.mark.parametrize("threshold", [0.0, -2.0])

@@ -328,7 +328,8 @@ def _select_event(program: Program, sol, monitored, trivial, done, g_e, g_impact
 
 
 def velocity_frame(r, v):
-    """Attitude with body x along the inertial velocity, z toward the Earth (in the r-v plane)."""
+    """Attitude with body x along ``v`` (the inertial velocity, or another velocity such as ``v_go``), z toward the
+    Earth (in the r-v plane)."""
     x = safe_unit(v)
     z = safe_unit(-r + jnp.dot(r, x) * x)
     y = jnp.cross(z, x)
@@ -346,12 +347,13 @@ def _apply_event(program: Program, k, t, y, models, out_minus):
     dv = jnp.where(program.delta_v_eci[k], program.delta_v[k], vnb @ program.delta_v[k])
     y = eqx.tree_at(lambda s: (s.m, s.v), y, (m, y.v + dv))
     q_vel = velocity_frame(y.r, y.v)
+    q_v_go = velocity_frame(y.r, out_minus.guidance.v_go)
     q_att = out_minus.q_eci_body
 
     def update(p, tab, msk, code):
         value = tab[k]
         if value.shape == (4,):
-            value = jnp.where(code[k] == 2, q_att, jnp.where(code[k] == 3, q_vel, value))
+            value = jnp.select([code[k] == 2, code[k] == 3, code[k] == 4], [q_att, q_vel, q_v_go], value)
         elif value.shape == ():
             value = jnp.where(code[k] == 1, t, value)
         return jnp.where(msk[k], value, p).astype(p.dtype)

@@ -195,7 +195,7 @@ class AscentGuidance(AbstractGuidance):
 
     Terminal: ``lambda_dot`` grows like ``1/t_go`` as the position constraint tightens, so the law is not
     flown to cut-off: an event on ``guidance.t_go`` falling through a few seconds selects
-    :class:`TerminalAscentGuidance` (the steering frozen, the cut-off on the law's own target).
+    :class:`TerminalAscentGuidance` (the thrust frozen along ``v_go``, the cut-off on the law's own target).
     Outputs: ``v_go``, ``t_go``, ``v_go_axial``, ``pitch``/``yaw`` of body x in local NED, ``converged``.
     References: module docstring.
     """
@@ -251,16 +251,20 @@ class TerminalAscentGuidance(AbstractGuidance):
     """Terminal phase of :class:`AscentGuidance`: the thrust direction frozen, a single monotone cut-off on the
     law's own target (radius, speed, flight-path angle and plane, whatever orbit they make).
 
-    ``q_eci_body = q_eci_ref``: in a deck ``q_eci_ref = "event_attitude"``, the attitude at t⁻ of the selecting
-    event (an event on ``guidance.t_go`` falling through a few seconds), so the command is continuous there.
+    ``q_eci_body = q_eci_ref``: in a deck ``q_eci_ref = "event_v_go"``, body x along UPFG's ``v_go`` at t⁻ of the
+    selecting event (an event on ``guidance.t_go`` falling through a few seconds). The thrust then gains what is
+    left to gain and nothing across it; the step at the freeze, from UPFG's ``u(0)`` to ``v_go``, is the angle the
+    linear-tangent steering would still have turned through. Freezing UPFG's own command instead (``"event_attitude"``:
+    no step) leaves ``v_go``'s component across that axis, about ``|v_go| omega t_f / 2`` (``omega`` the steering
+    rate), ungained.
     ``v_go`` [m/s] (ECI) is :func:`target_velocity_to_be_gained` into the plane of :func:`steered_normal`; ``t_go``
     [s] the rocket equation on ``|v_go|`` with the burning stage's ``throttle thrust`` [N] and ``isp`` [s] (the
     values the flight software assumes); ``v_go_axial = v_go . x_body`` [m/s]. With the thrust along the frozen
     ``x_body`` and gravity nearly balanced by the turn of ``v_req`` with the position (near the target orbit),
     ``v_go_axial`` falls at about the thrust acceleration, whatever the thrust-to-weight ratio: the cut-off
     criterion ``guidance.v_go_axial`` falling through 0 crosses once, where the velocity along the thrust axis
-    equals the required one. The plane error left at cut-off is what the frozen direction cannot null in the
-    last seconds (the out-of-plane part of ``v_go`` across the axis).
+    equals the required one. What is left at the cut-off is what changed ``v_go`` across the axis over the frozen
+    ``t_f``: gravity less the turn of ``v_req``, ``~ t_f |g - V^2 cos^2(gamma) / r|`` (zero for a circle).
 
     Outputs: as :class:`AscentGuidance` (``converged`` is 1). Reference: the terminal freeze of Shuttle UPFG
     and Saturn's IGM (module docstring; Chandler & Smith, J. Spacecraft 4 (1967) 898).

@@ -36,10 +36,12 @@ from .plane import with_plane_values
 from .spec import EVENT_CLASSES, MissionSpec, SlotInput
 
 ANGLE_SUFFIX = "_deg"
-FROM_EVENT = {"time": 1, "event_attitude": 2, "event_velocity": 3}
+FROM_EVENT = {"time": 1, "event_attitude": 2, "event_velocity": 3, "event_v_go": 4}
 """Codes of parameter leaves filled at t⁰ from the event itself: ``t_ref`` fields not given take the event
-time; an attitude reference ``q_eci_ref = "event_attitude"`` takes the acting attitude at t⁻, and
-``"event_velocity"`` the velocity frame at t⁻ (body x along the inertial velocity, z toward the Earth);
+time; an attitude reference ``q_eci_ref = "event_attitude"`` takes the acting attitude at t⁻,
+``"event_velocity"`` the velocity frame at t⁻ (body x along the inertial velocity, z toward the Earth), and
+``"event_v_go"`` the frame of the guidance's velocity to be gained at t⁻ (body x along ``v_go``, z toward the
+Earth: a terminal phase that thrusts along what is left to gain);
 ``"launch"`` (the default) is the launch-site NED frame at the initial epoch."""
 DELTA_V_FRAMES = ("vnb", "eci")
 INITIAL = {"latitude_deg": "latitude", "longitude_deg": "number", "altitude_m": "number", "mass_kg": "positive",
@@ -280,7 +282,8 @@ def _normalise_params(path, cls, params, tables, launch_frame, in_force=""):
     out, captured = {}, {}
     for key, value in params.items():
         if key == "q_eci_ref" and isinstance(value, str) and "q_eci_ref" in fields:
-            _string(f"{path}.q_eci_ref", value, ("launch", "event_attitude", "event_velocity"), "attitude reference")
+            _string(f"{path}.q_eci_ref", value, ("launch",) + tuple(n for n in FROM_EVENT if n != "time"),
+                    "attitude reference")
             out[key] = launch_frame  # "event_*": a placeholder, replaced at the event
             if value != "launch":
                 captured[key] = FROM_EVENT[value]
@@ -510,8 +513,8 @@ def _data_region(events, sel: _Selection):
         per_event_mask.append(Models(**mask_k))
         per_event_code.append(Models(**code_k))
     if any(c > 1 for c in jax.tree.leaves(per_event_code[0])):
-        raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity' needs a state "
-                         "before the event; use 'launch' at the first event")
+        raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity'/'event_v_go' "
+                         "needs a state before the event; use 'launch' at the first event")
 
     def stack(trees):  # stacked in NumPy, moved to the device in one call (eager jnp.stack per leaf costs ~0.2 s)
         first = jax.tree.structure(trees[0])
