@@ -447,7 +447,8 @@ class GaussMarkovProfile(Dispersion):
     """A correlated random profile over a table's breakpoints (``path = "tables.NAME.values"``): ``x_i`` jointly
     normal with ``cov(x_i, x_j) = sigma^2 exp(-|h_i - h_j| / correlation_length)`` (``h`` the breakpoints, e.g.
     altitude [m]; ``correlation_length`` in the breakpoints' units), drawn as ``L z`` with ``L`` its Cholesky
-    factor."""
+    factor. A table of vector values (a wind profile's north, east, down components, values ``(n, k)``) gets one
+    such profile per component, independent of the others."""
 
     sigma: float = 0.0
     correlation_length: float = 0.0
@@ -466,13 +467,16 @@ class GaussMarkovProfile(Dispersion):
 
     def values(self, key, nominals, extra):
         (v0,) = nominals
-        x = jnp.asarray(extra) @ jax.random.normal(key, (jnp.shape(extra)[0],), dtype=float)
-        return (_combine(self.mode, v0, x.reshape(jnp.shape(v0)), multiplicative=False),)
+        x = jnp.asarray(extra) @ jax.random.normal(key, jnp.shape(v0), dtype=float)
+        return (_combine(self.mode, v0, x, multiplicative=False),)
 
     def value_moments(self, v0, extra):
-        """Exact mean and covariance of the profile's values (deck units), ``extra`` its Cholesky factor."""
+        """Exact mean and covariance of the profile's values (deck units, flattened row by row), ``extra`` its
+        Cholesky factor."""
         factor = np.asarray(extra)
-        return _combine_moments(self.mode, v0, np.zeros(v0.size), factor @ factor.T, False)
+        components = v0.size // factor.shape[0]
+        cov = np.kron(factor @ factor.T, np.eye(components))
+        return _combine_moments(self.mode, v0, np.zeros(v0.size), cov, False)
 
 
 DISTRIBUTIONS = {"normal": Normal, "uniform": Uniform, "truncated_normal": TruncatedNormal, "lognormal": LogNormal,
@@ -609,9 +613,9 @@ def check(spec, dispersions=None) -> tuple:
         if isinstance(d, MultivariateNormal) and size != len(d.sigmas):
             raise deck_error(f"dispersions[{i}].sigmas", f"expected {size} sigmas (the elements of {list(d.paths)}), "
                              f"got {len(d.sigmas)}")
-        if isinstance(d, GaussMarkovProfile) and values[-1][0].ndim != 1:
-            raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table of one value per "
-                             f"breakpoint; {d.path} has shape {values[-1][0].shape}")
+        if isinstance(d, GaussMarkovProfile) and values[-1][0].ndim not in (1, 2):
+            raise deck_error(f"dispersions[{i}].path", "a gauss_markov profile needs a 1-D table of one value (or one "
+                             f"vector) per breakpoint; {d.path} has shape {values[-1][0].shape}")
         if path_hash(d.paths) == TRAJECTORY_KEY:  # a 1 in 2^32 collision with the trajectory key's branch
             raise deck_error(f"dispersions[{i}].path", f"{list(d.paths)} hash to the trajectory key's branch; "
                              "rename or reorder the paths")
