@@ -201,6 +201,40 @@ def test_gauss_markov_profile(spec, drawn):
             assert _fisher_z_ok(r_hat[i, j], np.exp(-abs(h[i] - h[j]) / d.correlation_length), N)
 
 
+WIND_TABLE = """
+[tables.wind]
+breakpoints = [0.0, 2000.0, 5000.0, 12000.0]
+values = [[1.0, 3.0, 0.0], [2.0, 8.0, 0.0], [3.0, 15.0, 0.0], [0.0, 30.0, 0.0]]
+"""
+
+
+def test_gauss_markov_profile_of_a_vector_table():
+    """A profile over a table of vectors (a wind profile, NED components): each component its own profile (marginals
+    N(0, sigma), the breakpoints correlated by exp(-|dh| / L)), the components independent of one another, and
+    LinCov's moments of the values (flattened row by row) kron(C, I_3)."""
+    deck = SMALL_DECK.replace("[[events]]", WIND_TABLE + "\n[[events]]", 1).replace(
+        '[events.inputs.rotational]', '[events.inputs.wind]\nmodel = "tabulated"\nprofile = "wind"\n'
+                                      '[events.inputs.rotational]', 1)
+    spec = parse_deck(tomllib.loads(deck), "wind")
+    profile = D.GaussMarkovProfile("tables.wind.values", mode="offset", sigma=4.0, correlation_length=3000.0)
+    dset = D.prepare(spec, [profile], build_mission(spec))
+    (values,) = jax.device_get(D.draw(dset, 11, np.arange(N)))
+    nominal = D.deck_value(spec, "tables.wind.values")
+    x = (np.asarray(values) - nominal).reshape(N, -1)  # columns (breakpoint, component), row by row
+    h = D.deck_value(spec, "tables.wind.breakpoints")
+    for j in range(x.shape[1]):
+        _ks(x[:, j], stats.norm(0.0, profile.sigma).cdf)
+    c = np.exp(-np.abs(h[:, None] - h[None, :]) / profile.correlation_length)
+    expected = np.kron(c, np.eye(3))
+    r_hat = np.corrcoef(x.T)
+    for a in range(x.shape[1]):
+        for b in range(a + 1, x.shape[1]):
+            assert _fisher_z_ok(r_hat[a, b], expected[a, b], N)
+    mean, cov = profile.value_moments(np.reshape(nominal, -1), dset.extra[0])
+    np.testing.assert_array_equal(mean, np.reshape(nominal, -1))
+    np.testing.assert_allclose(cov, profile.sigma**2 * expected, rtol=1e-12, atol=1e-12)
+
+
 def test_scale_offset_and_shared(spec, program):
     """Scale mode multiplies by 1 + x (the log-normal by its factor), offset adds x; shared: one draw for all."""
     base = [D.Normal("events.E1.propulsion.thrust_vac", sigma=0.01),
