@@ -29,7 +29,7 @@ import jax.numpy as jnp
 
 from .._config import require_float64
 from .._export_cache import traced_once
-from .._math.quaternion import quat_from_dcm, safe_unit
+from .._math.quaternion import quat_from_dcm, safe_norm, safe_unit
 from ..dynamics import vector_field
 from ..dynamics.state import State
 from ..dynamics.vector_field import flatten_outputs
@@ -347,7 +347,8 @@ def _apply_event(program: Program, k, t, y, models, out_minus):
     dv = jnp.where(program.delta_v_eci[k], program.delta_v[k], vnb @ program.delta_v[k])
     y = eqx.tree_at(lambda s: (s.m, s.v), y, (m, y.v + dv))
     q_vel = velocity_frame(y.r, y.v)
-    q_v_go = velocity_frame(y.r, out_minus.guidance.v_go)
+    v_go = out_minus.guidance.v_go  # zero for laws without one: the velocity frame stands in (never selected)
+    q_v_go = velocity_frame(y.r, jnp.where(safe_norm(v_go) > 0.0, v_go, y.v))
     q_att = out_minus.q_eci_body
 
     def update(p, tab, msk, code):
