@@ -94,6 +94,31 @@ def test_state_quantities_are_quantities_like_any_other():
     assert abs(value["radius"] - R0) <= 2 * eps * R0
 
 
+def test_raan_is_the_node_of_the_plane():
+    """``raan`` (and ``inclination``) of a state in the plane of ``orbit_normal(i, raan)``, 40 deg along it from
+    the ascending node: the plane's own angles, to a few roundings (a cross product and an arctan2: 8 eps rad)."""
+    from flightsim_jax.dynamics import Models
+    from flightsim_jax.dynamics.state import State
+    from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs
+    from flightsim_jax.gnc.peg import orbit_normal
+    from flightsim_jax.mission.quantities import quantity_value
+
+    inclination, raan, u = math.radians(97.4), math.radians(211.0), math.radians(40.0)
+    node = np.array([math.cos(raan), math.sin(raan), 0.0])
+    n = np.asarray(orbit_normal(inclination, raan))
+    along = np.cross(n, node)
+    r = R0 * (math.cos(u) * node + math.sin(u) * along)
+    v = 7600.0 * (-math.sin(u) * node + math.cos(u) * along)
+    y = State(r=jnp.asarray(r), v=jnp.asarray(v), q=jnp.array([1.0, 0.0, 0.0, 0.0]), w=jnp.zeros(3),
+              m=jnp.asarray(100.0))
+    models, t = Models(), jnp.zeros(())
+    _, out = evaluate(t, y, models)
+    value = {q: float(quantity_value(q, t, y, out, flatten_outputs(out), models)) for q in ("raan", "inclination")}
+    eps = np.finfo(float).eps
+    assert abs(math.remainder(value["raan"] - raan, 2 * math.pi)) <= 8 * eps
+    assert abs(value["inclination"] - inclination) <= 8 * eps
+
+
 def test_event_bisection_has_a_known_iteration_count():
     """A criterion that jumps through zero (no |g| < atol anywhere): optimistix's own Bisection, which also waits
     for |g| < atol, runs to its iteration limit; the event root finder stops on the bracket width after

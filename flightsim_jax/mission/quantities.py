@@ -47,6 +47,7 @@ DERIVED = {
     "semi_major_axis": _element("semi_major_axis"),
     "eccentricity": _element("eccentricity"),
     "inclination": _element("inclination"),
+    "raan": _element("raan"),  # right ascension of the ascending node [rad], from ECI x (two-body, osculating)
     "argument_of_latitude": _element("argument_of_latitude"),
     "orbital_energy": _element("energy"),
 }
