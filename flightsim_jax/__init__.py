@@ -21,7 +21,7 @@ from .executive import Solution as Solution, simulate as simulate
 from .executive.program import Program as Program
 from .executive.trajectory import MissionResult as MissionResult, record_steps as record_steps
 from .executive.trajectory import run_mission as run_mission
-from .mission import Criterion as Criterion, criterion as criterion
+from .executive.criteria import Criterion as Criterion, criterion as criterion
 from .mission.build import build_mission as build_mission
 from .mission.deck import load_deck as load_deck, parse_deck as parse_deck
 from .mission.spec import EventSpec as EventSpec, MissionSpec as MissionSpec, SlotInput as SlotInput

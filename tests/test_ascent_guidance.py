@@ -210,7 +210,7 @@ def _plane_flights(delta_deg):
     from flightsim_jax.environment.earth import EllipsoidalEarth
     from flightsim_jax.environment.gravity import PointMassGravity
     from flightsim_jax.gnc.peg import AscentGuidance
-    from flightsim_jax.mission.criteria import criterion
+    from flightsim_jax.executive.criteria import criterion
     from flightsim_jax.vehicle.mass import RigidMass
     from flightsim_jax.vehicle.propulsion import RocketEngine
 

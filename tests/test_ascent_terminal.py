@@ -28,7 +28,7 @@ from flightsim_jax.environment.earth import EllipsoidalEarth  # noqa: E402
 from flightsim_jax.executive.trajectory import velocity_frame  # noqa: E402
 from flightsim_jax.environment.gravity import PointMassGravity  # noqa: E402
 from flightsim_jax.gnc.peg import AscentGuidance, TerminalAscentGuidance  # noqa: E402
-from flightsim_jax.mission.criteria import criterion  # noqa: E402
+from flightsim_jax.executive.criteria import criterion  # noqa: E402
 from flightsim_jax.vehicle.mass import RigidMass  # noqa: E402
 from flightsim_jax.vehicle.propulsion import RocketEngine  # noqa: E402
 

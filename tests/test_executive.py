@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from flightsim_jax.executive.trajectory import run_mission
-from flightsim_jax.mission.sequencing import event_structure
+from flightsim_jax.executive.sequencing import event_structure
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.spec import CriterionSpec, EventSpec, MissionSpec, OutputSpec, SlotInput, SolverSpec
 from flightsim_jax.vehicle.propulsion import G0

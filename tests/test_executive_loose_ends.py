@@ -69,7 +69,7 @@ def test_orbits_needs_the_integrated_angle():
 
 def test_state_quantities_are_quantities_like_any_other():
     """Targeting's circle conditions, ``radial_velocity`` and ``horizontal_velocity`` (functions of the ECI state,
-    :data:`~flightsim_jax.mission.quantities.STATE_QUANTITIES`), are quantities criteria and outputs can name: from
+    :data:`~flightsim_jax.executive.quantities.STATE_QUANTITIES`), are quantities criteria and outputs can name: from
     r = (R, 0, 0) and a velocity V at a flight-path angle of 30 deg in the x-y plane they are V sin 30 deg and
     V cos 30 deg, and the vector field's ``radius`` is R, to a few roundings (8 eps V: a dot product, a norm and a
     division, each within 2 eps)."""
@@ -77,7 +77,7 @@ def test_state_quantities_are_quantities_like_any_other():
     from flightsim_jax.dynamics.state import State
     from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs
     from flightsim_jax.executive.phase import available_quantities
-    from flightsim_jax.mission.quantities import quantity_value
+    from flightsim_jax.executive.quantities import quantity_value
 
     speed, gamma = 7500.0, math.radians(30.0)
     y = State(r=jnp.array([R0, 0.0, 0.0]), v=jnp.array([speed * math.sin(gamma), speed * math.cos(gamma), 0.0]),
@@ -101,7 +101,7 @@ def test_raan_is_the_node_of_the_plane():
     from flightsim_jax.dynamics.state import State
     from flightsim_jax.dynamics.vector_field import evaluate, flatten_outputs
     from flightsim_jax.gnc.peg import orbit_normal
-    from flightsim_jax.mission.quantities import quantity_value
+    from flightsim_jax.executive.quantities import quantity_value
 
     inclination, raan, u = math.radians(97.4), math.radians(211.0), math.radians(40.0)
     node = np.array([math.cos(raan), math.sin(raan), 0.0])

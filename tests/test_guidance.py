@@ -45,7 +45,7 @@ from flightsim_jax.gnc import (  # noqa: E402
     launch_frame,
 )
 from flightsim_jax.gnc.guidance import smooth_kick  # noqa: E402
-from flightsim_jax.mission.criteria import criterion  # noqa: E402
+from flightsim_jax.executive.criteria import criterion  # noqa: E402
 from flightsim_jax.vehicle.mass import RigidMass  # noqa: E402
 from flightsim_jax.vehicle.propulsion import RocketEngine  # noqa: E402
 

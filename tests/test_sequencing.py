@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flightsim_jax.mission.sequencing import (
+from flightsim_jax.executive.sequencing import (
     EventClass,
     event_structure,
     initial_state,

@@ -90,7 +90,7 @@ def _orbit_columns(rng, n, prefix):
     import jax
 
     from flightsim_jax._math.orbits import orbital_elements
-    from flightsim_jax.mission.quantities import STATE_QUANTITIES
+    from flightsim_jax.executive.quantities import STATE_QUANTITIES
 
     r = np.array([6563137.0, 0.0, 0.0]) + 50.0 * rng.standard_normal((n, 3))
     v = np.array([0.0, 7793.15, 0.0]) + np.array([5.0, 0.5, 0.5]) * rng.standard_normal((n, 3))

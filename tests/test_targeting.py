@@ -27,7 +27,7 @@ import pytest
 
 from flightsim_jax import InputError, cli
 from flightsim_jax.mission.deck import load_deck, parse_deck
-from flightsim_jax.mission.quantities import STATE_QUANTITIES
+from flightsim_jax.executive.quantities import STATE_QUANTITIES
 from flightsim_jax.studies import dispersions as disp
 from flightsim_jax.studies import batched_targeting as bt
 from flightsim_jax.studies import targeting as tg

@@ -20,8 +20,8 @@ from .._checks import InputError, check_finite
 from .._config import require_float64
 from ..dynamics.state import State, check_state
 from ..dynamics.vector_field import Models, evaluate, flatten_outputs
-from ..mission.criteria import Criterion
-from ..mission.quantities import component_names, quantity_names, quantity_value
+from .criteria import Criterion
+from .quantities import component_names, quantity_names, quantity_value
 
 class EventBisection(optx.AbstractRootFinder):
     """Bisection for event times that stops on the width of its bracket alone.
@@ -191,7 +191,7 @@ def simulate(
         y0: initial state (ECI, SI).
         t1: final time [s] (the end when ``stop`` never fires).
         ts: save grid [s] within ``[t0, t1]``; default ``[t0, t1]``.
-        outputs: quantity names to save on the grid (see :mod:`flightsim_jax.mission.quantities`).
+        outputs: quantity names to save on the grid (see :mod:`flightsim_jax.executive.quantities`).
         stop: terminating criterion, root-found to an exact event time.
         solver: a diffrax solver (default ``Tsit5``); rtol/atol: step-size control tolerances.
         adjoint: diffrax adjoint (default ``RecursiveCheckpointAdjoint``, reverse-mode differentiable).

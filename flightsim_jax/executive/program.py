@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from ..dynamics.state import State
 from ..dynamics.vector_field import Models
-from ..mission import sequencing as seq
+from . import sequencing as seq
 
 SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8}
 """Deck names of the explicit Runge-Kutta solvers the executive offers (``solver.solver``)."""

@@ -9,7 +9,7 @@ phase has zero length):
    bisection (:data:`~flightsim_jax.executive.phase.EVENT_ROOT_FINDER`), so event times are exact and
    differentiable;
 2. **event selection** (:func:`_select_event`): which event fired at the end of the phase, by the seed's
-   sequencing rules (:mod:`flightsim_jax.mission.sequencing`), or why none did (the trajectory's status);
+   sequencing rules (:mod:`flightsim_jax.executive.sequencing`), or why none did (the trajectory's status);
 3. **t⁰ update** (:func:`_apply_event`): state jumps and the event's inputs
    (``params = where(mask[k], table[k], params)``);
 4. **logging**: t⁻ (the state ending the phase) and t⁺ (the state starting the next) with their summaries.
@@ -33,8 +33,8 @@ from .._math.quaternion import quat_from_dcm, safe_norm, safe_unit
 from ..dynamics import vector_field
 from ..dynamics.state import State
 from ..dynamics.vector_field import flatten_outputs
-from ..mission import sequencing as seq
-from ..mission.quantities import quantity_value
+from . import sequencing as seq
+from .quantities import quantity_value
 from .phase import EVENT_ROOT_FINDER
 from .program import SOLVERS, Program
 
@@ -56,7 +56,7 @@ SUMMARY = ("altitude", "inertial_speed", "earth_relative_speed", "mass", "flight
            "inertial_flight_path_angle", "dynamic_pressure", "air.mach", "latitude", "longitude",
            "semi_major_axis", "eccentricity", "inclination", "apoapsis_radius", "periapsis_radius",
            "argument_of_latitude", "apoapsis_altitude", "periapsis_altitude")
-"""Quantities logged at every event's t⁻ and t⁺ (:mod:`flightsim_jax.mission.quantities`). Apsis altitudes
+"""Quantities logged at every event's t⁻ and t⁺ (:mod:`flightsim_jax.executive.quantities`). Apsis altitudes
 are apsis radii less the Earth model's ``reference_radius()`` (the equatorial radius for WGS-84)."""
 
 

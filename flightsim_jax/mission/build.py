@@ -29,9 +29,9 @@ from ..executive.sampled import initial_discrete
 from ..executive.switch import Switch
 from ..registry import DEFAULTS, FIXED_SLOTS, MODELS
 from ..tracking.deck import radar_from_deck, table_output_names
-from . import sequencing as seq
-from .criteria import DIRECTIONS
-from .quantities import ANGULAR_RATE_EXTRA
+from ..executive import sequencing as seq
+from ..executive.criteria import DIRECTIONS
+from ..executive.quantities import ANGULAR_RATE_EXTRA
 from .plane import with_plane_values
 from .spec import EVENT_CLASSES, MissionSpec, SlotInput
 

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.optimize
 
 from .._checks import deck_error, deck_number, deck_table, did_you_mean
-from ..mission.quantities import JUMP_QUANTITIES
+from ..executive.quantities import JUMP_QUANTITIES
 from . import targeting as tg
 from . import vary_achieve as va
 from .vary_achieve import END, JACOBIANS, Vary

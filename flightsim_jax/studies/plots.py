@@ -135,7 +135,7 @@ def _where(prefix):
 def _achieved(df, quantity_name, prefix):
     """Every sample's value of an achieve quantity from the dataset columns at ``prefix`` (``E5.plus.``,
     ``final.``), or a string saying why the dataset does not give it. The state quantities of targeting
-    (:data:`~flightsim_jax.mission.quantities.STATE_QUANTITIES`) follow exactly from the logged summary: with
+    (:data:`~flightsim_jax.executive.quantities.STATE_QUANTITIES`) follow exactly from the logged summary: with
     ``v`` the inertial speed and ``gamma`` the inertial flight-path angle (``asin(r.v / (|r||v|))``), the radial
     velocity is ``v sin(gamma)``, the horizontal ``v cos(gamma)``, and the radius is ``mu / (v^2/2 + mu/(2a))``
     (vis-viva) with each sample's ``mu = -2 a E`` of its final semi-major axis and energy (the gravity model's, as

@@ -15,7 +15,7 @@ import numpy as np
 
 from .._checks import InputError, deck_error, did_you_mean
 from ..executive.trajectory import SUMMARY, summary_value
-from ..mission.quantities import JUMP_QUANTITIES, STATE_QUANTITIES
+from ..executive.quantities import JUMP_QUANTITIES, STATE_QUANTITIES
 from .paths import deck_value, resolve
 
 QUANTITIES = tuple(SUMMARY) + tuple(STATE_QUANTITIES) + tuple(JUMP_QUANTITIES)
@@ -39,8 +39,8 @@ class Vary:
 @dataclasses.dataclass(frozen=True)
 class Achieve:
     """An achieved quantity: ``quantity`` (a name of :data:`~flightsim_jax.executive.trajectory.SUMMARY`, of
-    :data:`~flightsim_jax.mission.quantities.STATE_QUANTITIES` or of
-    :data:`~flightsim_jax.mission.quantities.JUMP_QUANTITIES`) at
+    :data:`~flightsim_jax.executive.quantities.STATE_QUANTITIES` or of
+    :data:`~flightsim_jax.executive.quantities.JUMP_QUANTITIES`) at
     ``event``'s t⁻ (``side = "minus"``) or t⁺ (``"plus"``), or ``event = "end"``: at the end of flight (t⁺ of the
     last event that fired: ``EventLog.end_of_flight``), unless the mission has an event named "end"
     (:func:`event_index`); ``desired`` and ``tolerance`` in the quantity's SI units."""
