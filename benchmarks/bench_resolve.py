@@ -31,7 +31,7 @@ from _common import deck_path, finish, load, report_environment, row, timed  # n
 from flightsim_jax import InputError  # noqa: E402
 from flightsim_jax.mission.build import build_mission  # noqa: E402
 from flightsim_jax.mission.deck import load_deck  # noqa: E402
-from flightsim_jax.studies import paths as paths_module  # noqa: E402
+from flightsim_jax.studies import dispersions, paths as paths_module  # noqa: E402
 from flightsim_jax.studies.sensitivity import numeric_paths  # noqa: E402
 
 
@@ -68,7 +68,7 @@ def main():
     row("one build of the mission (input processing) [s]", f"{build_s:.3f}")
     out = {"build_s": build_s}
 
-    dispersed = [p for d in spec.dispersions for p in d.paths]
+    dispersed = [p for d in dispersions.check(spec)[0] for p in d.paths]
     together, t_s = timed(paths_module.resolve, spec, dispersed, repeats=args.repeats)
     row("  load average", load())
     alone, a_s = timed(element_by_element, spec, dispersed, repeats=args.repeats)

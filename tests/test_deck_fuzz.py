@@ -47,6 +47,7 @@ from flightsim_jax.mission import build
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import parse_deck
 from flightsim_jax.registry import DEFAULTS, MODELS
+from flightsim_jax.studies import dispersions
 from flightsim_jax.vehicle.mass import StagedMass
 from flightsim_jax.vehicle.propulsion import G0, NullPropulsion, RocketEngine
 
@@ -71,7 +72,6 @@ ACCEPTED = {
     ("dispersions", "removed"): "[[dispersions]] is optional (studies only; flightsim run ignores it)",
     ("dispersions[*].shared", "removed"): "optional: an array input then gets a draw per element",
     ("events[*].class", "removed"): "the class defaults to ordered_primary (the sequence stays valid)",
-    ("events[*].criteria[*].target", "negative"): "a target is any real (one already passed fires at once)",
     ("events[*].criteria[*].direction", "removed"): "optional: rising",
     ("events[*].criteria[*].scale", "removed"): "optional: 1",
     ("events[*].criteria[*].since", "removed"): "optional: the quantity itself, not its change since an event",
@@ -80,7 +80,8 @@ ACCEPTED = {
     ("events[*].inputs.*.q_eci_ref", "removed"): "the attitude reference defaults to the launch frame",
 }
 """Mutations that leave a valid deck, by (generic path, mutation), with the reason. More accepted classes
-depend on the deck's content and are decided by :func:`_expect_accepted`: a parameter removed that has a
+depend on the deck's content and are decided by :func:`_expect_accepted`: a negated criterion target (any real,
+but for a terminal threshold on ``guidance.t_go``, which must be positive), a parameter removed that has a
 default or a value in force, a model line removed where that model is in force already, a negated breakpoint
 that leaves the breakpoints increasing, and an inline table where a table name was given."""
 
@@ -189,6 +190,11 @@ def _model_in_force(deck, k, slot):
 def _expect_accepted(deck, path, kind):
     """Deck-dependent accepted classes (see :data:`ACCEPTED`), with the reason, or None."""
     value = _get(deck, path)
+    if kind == "negative" and _matches("events[*].criteria[*].target", _generic(path)):
+        criterion = _get(deck, path[:-1])
+        if criterion["quantity"] == "guidance.t_go" and criterion.get("direction") == "falling":
+            return None  # a terminal threshold: t_go falls to 0 at the cut-off, so it must be positive
+        return "a target is any real (one already passed fires at once)"
     if kind == "table" and isinstance(value, str) and value in deck.get("tables", {}):
         return "an inline {breakpoints, values} table instead of a named one"
     if kind == "negative" and _matches("tables.*.breakpoints[*]", _generic(path)):
@@ -287,7 +293,7 @@ def _classify(deck, path, kind, message):
     return None
 
 
-FUZZ_COUNTS = (1798, 1634, 164)
+FUZZ_COUNTS = (1798, 1635, 163)
 """(variants tried, refused, accepted) for the bundled deck: pinned, so that a change of what input processing accepts
 shows here (a change of the deck changes them too, on purpose)."""
 
@@ -308,6 +314,7 @@ def test_fuzzed_deck_fields(deck, nothing_compiles, shared_data_region):
             either = _rule(EITHER, path, kind)
             try:
                 spec = parse_deck(variant)
+                dispersions.dispersions_from_deck(spec.dispersions)  # the [[dispersions]] tables, which studies parse
                 program = None
                 if repr(spec) != repr(base):  # an edit that changes nothing (a default removed) is the bundled deck
                     program = build_mission(spec)

@@ -328,9 +328,10 @@ def _deck(extra):
 
 def test_deck_section_parses_and_run_ignores_it(spec, program):
     with_disp = parse_deck(_deck(DISPERSIONS_DECK), "small")
-    assert [type(d).__name__ for d in with_disp.dispersions] == ["Normal", "Normal", "MultivariateNormal"]
-    assert with_disp.dispersions[0].sigma == pytest.approx(0.02 / 3, rel=1e-15)
-    assert with_disp.dispersions[1].shared
+    parsed, _ = D.check(with_disp)  # the studies parse the deck's section (input processing keeps it as given)
+    assert [type(d).__name__ for d in parsed] == ["Normal", "Normal", "MultivariateNormal"]
+    assert parsed[0].sigma == pytest.approx(0.02 / 3, rel=1e-15)
+    assert parsed[1].shared
     other = build_mission(with_disp)
     assert jax.tree.structure(other) == jax.tree.structure(program)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(other), jax.tree.leaves(program)))
@@ -379,9 +380,10 @@ DECK_ERRORS = [  # (deck text, the field the message must name, a phrase of the 
 
 
 @pytest.mark.parametrize("text, field, phrase", DECK_ERRORS)
-def test_bad_dispersion_refused_at_parse(text, field, phrase, no_compile):
+def test_bad_dispersion_table_refused_naming_its_key(text, field, phrase, no_compile):
+    spec = parse_deck(_deck(text), "small")  # flightsim run's path: the section is kept as given, not read
     with pytest.raises(InputError) as err:
-        parse_deck(_deck(text), "small")
+        D.check(spec)
     print(err.value)
     assert err.value.field == field and phrase in str(err.value)
 
@@ -426,7 +428,8 @@ def test_bundled_deck_dispersions_are_issue_7s_population():
     spec = load_deck(resources.files("flightsim_jax").joinpath("missions/four_stage.toml"))
     program = build_mission(spec)  # flightsim run's path: the dispersions are ignored
     dset = D.prepare(spec, program=program)
-    sigma = {d.path: d.sigma for d in spec.dispersions}
+    parsed, _ = D.check(spec)
+    sigma = {d.path: d.sigma for d in parsed}
     stage_events = ("E1", "E3", "E4", "E6")
     for s, e in enumerate(stage_events):
         assert sigma[f"events.{e}.propulsion.thrust_vac"] == pytest.approx(POPULATION_3SIGMA["thrust"] / 3, rel=1e-15)
@@ -434,8 +437,8 @@ def test_bundled_deck_dispersions_are_issue_7s_population():
     for path, key in (("events.E1.mass.dry_masses", "dry_mass"), ("events.E1.mass.propellant_masses", "propellant"),
                       ("tables.cd_launch.values", "cd"), ("events.E1.atmosphere.density_scale", "density")):
         assert sigma[path] == pytest.approx(POPULATION_3SIGMA[key] / 3, rel=1e-15)
-    assert all(d.mode == "scale" and isinstance(d, D.Normal) for d in spec.dispersions)
-    assert [d.path for d in spec.dispersions if d.shared] == ["tables.cd_launch.values"]
+    assert all(d.mode == "scale" and isinstance(d, D.Normal) for d in parsed)
+    assert [d.path for d in parsed if d.shared] == ["tables.cd_launch.values"]
     rng = np.random.default_rng(0)
     f = PopulationFactors(thrust=1 + 0.02 * rng.normal(size=4), isp=1 + 0.01 * rng.normal(size=4),
                           dry_mass=1 + 0.01 * rng.normal(size=4), propellant=1 + 0.005 * rng.normal(size=4),

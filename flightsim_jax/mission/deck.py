@@ -16,7 +16,8 @@ Layout (every key is checked; an unknown key is an error naming its path)::
       [events.inputs.SLOT]       model, and the model's parameters (``<field>_deg`` for degrees); a sampled-data
                                  model (DESIGN 8) takes its ``period`` [s] here like any parameter, e.g.
                                  ``[events.inputs.control] model = "pi_rate_discrete"``, ``period = 0.02``
-    [[dispersions]]  path (paths), distribution, mode, ... (Monte Carlo studies: flightsim_jax.studies.dispersions)
+    [[dispersions]]  path (paths), distribution, mode, ...: kept as given, parsed and checked by the studies
+                     (:func:`flightsim_jax.studies.dispersions.check`); ``run`` ignores it
     [targeting]      vary / achieve (:func:`flightsim_jax.studies.targeting.problem_from_deck`); ``run`` ignores it
     [optimization]   vary / objective / constraint (:func:`flightsim_jax.studies.optimization.problem_from_deck`);
                      ``run`` ignores it
@@ -87,12 +88,10 @@ def parse_deck(data: dict, source: str = "deck") -> MissionSpec:
     stations = []
     for i, st in enumerate(_array_of_tables("tracking.stations", tracking.get("stations", []))):
         stations.append(dict(deck_table(f"tracking.stations[{i}]", st, STATION_KEYS, required=STATION_REQUIRED)))
-    from ..studies.dispersions import dispersions_from_deck  # the studies' section (checked there; run ignores it)
-
     return MissionSpec(
         name=mission.get("name", source), description=mission.get("description", ""), initial=dict(initial),
         events=tuple(events), tables=dict(tables), output=OutputSpec(**output), solver=SolverSpec(**solver),
-        dispersions=dispersions_from_deck(_array_of_tables("dispersions", data.get("dispersions", []))),
+        dispersions=tuple(_array_of_tables("dispersions", data.get("dispersions", []))),
         targeting=dict(deck_table("targeting", data["targeting"])) if "targeting" in data else None,
         optimization=dict(deck_table("optimization", data["optimization"])) if "optimization" in data else None,
         plane=dict(deck_table("plane", data["plane"])) if "plane" in data else None,

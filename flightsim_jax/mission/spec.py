@@ -96,7 +96,8 @@ class MissionSpec:
     output: OutputSpec = field(default_factory=OutputSpec)
     solver: SolverSpec = field(default_factory=SolverSpec)
     description: str = ""
-    dispersions: tuple = ()  # Monte Carlo dispersions (flightsim_jax.studies.dispersions); ignored by build_mission
+    dispersions: tuple = ()  # the deck's [[dispersions]] tables as given, or dispersion objects built in Python
+    # (flightsim_jax.studies.dispersions parses and checks them: check(spec)); ignored by build_mission
     targeting: dict | None = None  # the deck's [targeting] table, as given (flightsim_jax.studies.targeting reads it)
     optimization: dict | None = None  # the deck's [optimization] table, as given (flightsim_jax.studies.optimization)
     plane: dict | None = None  # the deck's [plane] table, as given (flightsim_jax.mission.plane reads it)

@@ -487,7 +487,8 @@ _TUPLES = ("choices", "weights", "paths", "sigmas", "means", "correlation")
 
 
 def dispersions_from_deck(entries) -> tuple:
-    """``[[dispersions]]`` tables -> dispersion objects; errors name ``dispersions[i].KEY``.
+    """``[[dispersions]]`` tables -> dispersion objects (a dispersion object among them is kept as it is); errors
+    name ``dispersions[i].KEY``.
 
     Keys: ``distribution``, ``path`` (``paths`` for multivariate_normal), ``mode``, ``shared``, and the
     distribution's fields (see each class); ``three_sigma`` (``three_sigmas``) may stand for ``sigma / 3``
@@ -498,6 +499,9 @@ def dispersions_from_deck(entries) -> tuple:
     out = []
     for i, entry in enumerate(entries):
         where = f"dispersions[{i}]"
+        if isinstance(entry, (Dispersion, MultivariateNormal)):
+            out.append(entry)
+            continue
         if not isinstance(entry, dict):
             raise deck_error(where, f"expected a table, got {entry!r}")
         entry = dict(entry)
@@ -586,16 +590,15 @@ def _check_profile_path(spec, where, path):
 
 
 def check(spec, dispersions=None) -> tuple:
-    """Check ``dispersions`` (default: the deck's ``spec.dispersions``) against the deck without building anything:
-    each a dispersion object, no path dispersed twice, a Gauss-Markov profile over a 1-D table's values, every path
-    a numeric value the deck gives, a multivariate normal's sigmas one per element. Raises :class:`InputError`
+    """Parse ``dispersions`` (default: the deck's ``spec.dispersions``: its ``[[dispersions]]`` tables, or dispersion
+    objects) and check them against the deck without building anything: each a well-formed dispersion, no path
+    dispersed twice, a Gauss-Markov profile over a 1-D table's values (or vectors), every path a numeric value the
+    deck gives, a multivariate normal's sigmas one per element. Raises :class:`InputError`
     naming ``dispersions[i]``; returns the dispersions and their paths' deck values. What only resolving the paths
     shows (a path feeding an integer field, or nothing) is :func:`prepare`'s. ``flightsim validate`` runs this."""
-    dispersions = tuple(spec.dispersions if dispersions is None else dispersions)
+    dispersions = dispersions_from_deck(tuple(spec.dispersions if dispersions is None else dispersions))
     seen = {}
     for i, d in enumerate(dispersions):
-        if not isinstance(d, (Dispersion, MultivariateNormal)):
-            raise deck_error(f"dispersions[{i}]", f"expected a dispersion object, got {d!r}")
         for p in d.paths:
             if p in seen:
                 raise deck_error(f"dispersions[{i}].path", f"{p!r} is already dispersed by dispersions[{seen[p]}]")
