@@ -71,6 +71,52 @@ def deck_table(path, value, allowed=None, required=()):
     return value
 
 
+def deck_choice(path, value, choices):
+    """``value``, one of ``choices``; else the :class:`InputError` naming ``path`` (the nearest choice suggested)."""
+    if value not in choices:
+        raise deck_error(path, f"expected one of {list(choices)}, got {value!r}{did_you_mean(value, choices)}")
+    return value
+
+
+def deck_count(path, value) -> int:
+    """``value``, an integer >= 1 (an iteration limit); else the :class:`InputError` naming ``path``."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise deck_error(path, f"expected an integer >= 1, got {value!r}")
+    return value
+
+
+ENTRY_POSITIVE = ("scale", "tolerance")
+ENTRY_NUMBERS = ("lower", "upper", "desired", "equal", "weight")
+ENTRY_STRINGS = ("path", "quantity", "event", "side")
+"""The value kinds of a study section's entries (``[[targeting.vary]]``, ``[[optimization.constraint]]``, ...):
+numbers > 0, finite numbers, strings."""
+
+
+def deck_entry(path, table, allowed, required=()) -> dict:
+    """One entry of a study section: ``table``'s keys checked (:func:`deck_table`) and its values by
+    :data:`ENTRY_POSITIVE`, :data:`ENTRY_NUMBERS` and :data:`ENTRY_STRINGS`; returns the values (numbers as floats)."""
+    deck_table(path, table, allowed, required)
+    args = dict(table)
+    for key in ENTRY_POSITIVE:
+        if key in args:
+            args[key] = deck_number(f"{path}.{key}", args[key], minimum=0.0, exclusive=True)
+    for key in ENTRY_NUMBERS:
+        if key in args:
+            args[key] = deck_number(f"{path}.{key}", args[key])
+    for key in ENTRY_STRINGS:
+        if key in args and not isinstance(args[key], str):
+            raise deck_error(f"{path}.{key}", f"expected a string, got {args[key]!r}")
+    return args
+
+
+def deck_entries(path, items, cls, allowed, required=(), *, non_empty=True) -> tuple:
+    """An array of tables (``[[path]]``) -> a ``cls`` per entry, each checked by :func:`deck_entry`."""
+    if not isinstance(items, list) or (non_empty and not items):
+        raise deck_error(path, f"expected a {'non-empty ' if non_empty else ''}array of tables ([[{path}]]), got "
+                               f"{items!r}")
+    return tuple(cls(**deck_entry(f"{path}[{i}]", item, allowed, required)) for i, item in enumerate(items))
+
+
 def did_you_mean(name, candidates) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``candidates`` to ``name`` (``difflib``), else ``""``."""
     if not isinstance(name, str):

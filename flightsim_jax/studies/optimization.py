@@ -43,7 +43,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from .._checks import deck_error, deck_number, deck_table, did_you_mean
+from .._checks import deck_choice, deck_count, deck_entries, deck_entry, deck_error, deck_number, deck_table
 from ..executive.quantities import JUMP_QUANTITIES
 from . import targeting as tg
 from . import vary_achieve as va
@@ -129,12 +129,6 @@ _TERM = {f.name for f in dataclasses.fields(Term)}
 _CONSTRAINT = {f.name for f in dataclasses.fields(Constraint)}
 
 
-def _strings(path, table, keys):
-    for key in keys:
-        if key in table and not isinstance(table[key], str):
-            raise deck_error(f"{path}.{key}", f"expected a string, got {table[key]!r}")
-
-
 def problem_from_deck(section: dict) -> OptimizationProblem:
     """The deck's ``[optimization]`` table -> :class:`OptimizationProblem` (structure and plain values checked;
     paths, quantities and events are checked against the mission by :func:`prepare`)::
@@ -160,81 +154,32 @@ def problem_from_deck(section: dict) -> OptimizationProblem:
         tolerance = 0.1              # [quantity units]
     """
     deck_table("optimization", section, _SECTION, ("vary", "objective"))
-    method = section.get("method", "slsqp")
-    if method not in METHODS:
-        raise deck_error("optimization.method", f"expected one of {list(METHODS)}, got {method!r}"
-                         f"{did_you_mean(method, METHODS)}")
-    jac = section.get("jacobian", "auto")
-    if jac not in JACOBIANS:
-        raise deck_error("optimization.jacobian", f"expected one of {list(JACOBIANS)}, got {jac!r}"
-                         f"{did_you_mean(jac, JACOBIANS)}")
-    it = section.get("max_iterations", 100)
-    if not isinstance(it, int) or isinstance(it, bool) or it < 1:
-        raise deck_error("optimization.max_iterations", f"expected an integer >= 1, got {it!r}")
+    method = deck_choice("optimization.method", section.get("method", "slsqp"), METHODS)
+    jac = deck_choice("optimization.jacobian", section.get("jacobian", "auto"), JACOBIANS)
+    it = deck_count("optimization.max_iterations", section.get("max_iterations", 100))
     ftol = deck_number("optimization.ftol", section.get("ftol", 1e-10), minimum=0.0, exclusive=True)
+    varies = deck_entries("optimization.vary", section["vary"], Vary, _VARY, ("path",))
+    constraints = deck_entries("optimization.constraint", section.get("constraint", []), Constraint, _CONSTRAINT,
+                               ("quantity", "tolerance"), non_empty=False)
+    return OptimizationProblem(varies, _objective(section["objective"]), constraints, method, it, ftol, jac)
 
-    items = section["vary"]
-    if not isinstance(items, list) or not items:
-        raise deck_error("optimization.vary", f"expected a non-empty array of tables ([[optimization.vary]]), "
-                         f"got {items!r}")
-    varies = []
-    for i, item in enumerate(items):
-        path = f"optimization.vary[{i}]"
-        deck_table(path, item, _VARY, ("path",))
-        args = dict(item)
-        if "scale" in args:
-            args["scale"] = deck_number(f"{path}.scale", args["scale"], minimum=0.0, exclusive=True)
-        for key in ("lower", "upper"):
-            if key in args:
-                args[key] = deck_number(f"{path}.{key}", args[key])
-        _strings(path, args, ("path",))
-        varies.append(Vary(**args))
 
-    obj = section["objective"]
+def _objective(obj) -> "Objective":
+    """``[optimization.objective]``: its sense and scale, and one quantity (``quantity``/``event``/``side``) or a
+    weighted sum (``terms``)."""
     deck_table("optimization.objective", obj, _OBJECTIVE, ())
-    sense = obj.get("sense", "minimize")
-    if sense not in SENSES:
-        raise deck_error("optimization.objective.sense", f"expected one of {list(SENSES)}, got {sense!r}"
-                         f"{did_you_mean(str(sense), SENSES)}")
+    sense = deck_choice("optimization.objective.sense", obj.get("sense", "minimize"), SENSES)
     scale = deck_number("optimization.objective.scale", obj.get("scale", 1.0), minimum=0.0, exclusive=True)
     single = {k: obj[k] for k in ("quantity", "event", "side") if k in obj}
     if "terms" in obj and single:
         raise deck_error("optimization.objective", "give either terms or quantity/event/side, not both")
     if "terms" in obj:
-        raw_terms = obj["terms"]
-        if not isinstance(raw_terms, list) or not raw_terms:
-            raise deck_error("optimization.objective.terms", f"expected a non-empty array of tables, got {raw_terms!r}")
+        terms = deck_entries("optimization.objective.terms", obj["terms"], Term, _TERM, ("quantity",))
     elif "quantity" in single:
-        raw_terms = [single]
+        terms = (Term(**deck_entry("optimization.objective", single, _TERM, ("quantity",))),)
     else:
         raise deck_error("optimization.objective.quantity", "missing (or give terms)")
-    terms = []
-    for i, t in enumerate(raw_terms):
-        path = "optimization.objective" + (f".terms[{i}]" if "terms" in obj else "")
-        deck_table(path, t, _TERM, ("quantity",))
-        args = dict(t)
-        if "weight" in args:
-            args["weight"] = deck_number(f"{path}.weight", args["weight"])
-        _strings(path, args, ("quantity", "event", "side"))
-        terms.append(Term(**args))
-
-    constraints = []
-    items = section.get("constraint", [])
-    if not isinstance(items, list):
-        raise deck_error("optimization.constraint", f"expected an array of tables ([[optimization.constraint]]), "
-                         f"got {items!r}")
-    for i, item in enumerate(items):
-        path = f"optimization.constraint[{i}]"
-        deck_table(path, item, _CONSTRAINT, ("quantity", "tolerance"))
-        args = dict(item)
-        args["tolerance"] = deck_number(f"{path}.tolerance", args["tolerance"], minimum=0.0, exclusive=True)
-        for key in ("equal", "lower", "upper"):
-            if key in args:
-                args[key] = deck_number(f"{path}.{key}", args[key])
-        _strings(path, args, ("quantity", "event", "side"))
-        constraints.append(Constraint(**args))
-    return OptimizationProblem(tuple(varies), Objective(tuple(terms), sense, scale), tuple(constraints), method, it,
-                               ftol, jac)
+    return Objective(terms, sense, scale)
 
 
 # --- preparation: everything checked before any compile -------------------------------------------

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._checks import InputError, deck_error, deck_number, deck_table, did_you_mean
+from .._checks import InputError, deck_choice, deck_count, deck_entries, deck_error, deck_table
 from ..executive import derivatives
 from ..executive.trajectory import record_steps, run_mission
 from .paths import Resolution, deck_value, with_deck_value
@@ -99,40 +99,13 @@ def problem_from_deck(section: dict) -> TargetingProblem:
         tolerance = 1.0              # [quantity units]
     """
     deck_table("targeting", section, _SECTION, ("vary", "achieve"))
-    method = section.get("method", "newton")
-    if method not in METHODS:
-        raise deck_error("targeting.method", f"expected one of {list(METHODS)}, got {method!r}"
-                         f"{did_you_mean(method, METHODS)}")
-    jac = section.get("jacobian", "auto")
-    if jac not in JACOBIANS:
-        raise deck_error("targeting.jacobian", f"expected one of {list(JACOBIANS)}, got {jac!r}"
-                         f"{did_you_mean(jac, JACOBIANS)}")
-    it = section.get("max_iterations", 10)
-    if not isinstance(it, int) or isinstance(it, bool) or it < 1:
-        raise deck_error("targeting.max_iterations", f"expected an integer >= 1, got {it!r}")
-    varies, achieves = [], []
-    for kind, cls, allowed, required, out in (("vary", Vary, _VARY, ("path",), varies),
-                                               ("achieve", Achieve, _ACHIEVE, ("quantity", "desired", "tolerance"),
-                                                achieves)):
-        items = section[kind]
-        if not isinstance(items, list) or not items:
-            raise deck_error(f"targeting.{kind}", f"expected a non-empty array of tables ([[targeting.{kind}]]), "
-                             f"got {items!r}")
-        for i, item in enumerate(items):
-            path = f"targeting.{kind}[{i}]"
-            deck_table(path, item, allowed, required)
-            args = dict(item)
-            for key in ("scale", "tolerance"):
-                if key in args:
-                    args[key] = deck_number(f"{path}.{key}", args[key], minimum=0.0, exclusive=True)
-            for key in ("lower", "upper", "desired"):
-                if key in args:
-                    args[key] = deck_number(f"{path}.{key}", args[key])
-            for key in ("path", "quantity", "event", "side"):
-                if key in args and not isinstance(args[key], str):
-                    raise deck_error(f"{path}.{key}", f"expected a string, got {args[key]!r}")
-            out.append(cls(**args))
-    return TargetingProblem(tuple(varies), tuple(achieves), method, it, jac)
+    method = deck_choice("targeting.method", section.get("method", "newton"), METHODS)
+    jac = deck_choice("targeting.jacobian", section.get("jacobian", "auto"), JACOBIANS)
+    it = deck_count("targeting.max_iterations", section.get("max_iterations", 10))
+    varies = deck_entries("targeting.vary", section["vary"], Vary, _VARY, ("path",))
+    achieves = deck_entries("targeting.achieve", section["achieve"], Achieve, _ACHIEVE,
+                            ("quantity", "desired", "tolerance"))
+    return TargetingProblem(varies, achieves, method, it, jac)
 
 
 # --- preparation: everything checked before any compile -------------------------------------------
