@@ -14,6 +14,7 @@ import pytest
 from flightsim_jax._checks import InputError
 from flightsim_jax.mission.build import build_mission
 from flightsim_jax.mission.deck import load_deck
+from flightsim_jax.studies.dispersions import check as check_dispersions
 from flightsim_jax.studies import paths as paths_module
 from flightsim_jax.studies.paths import deck_value, resolve, resolve_accepted, with_deck_value
 
@@ -123,8 +124,8 @@ def _entries(res):
     return {(leaf, q, i, e): c for leaf, pos, i, elem, coef in res.linear for q, e, c in zip(pos, elem, coef)}
 
 
-BUNDLED_DISPERSED = tuple(p for d in load_deck(resources.files("flightsim_jax") / "missions/four_stage.toml")
-                          .dispersions for p in d.paths)
+BUNDLED_DISPERSED = tuple(p for d in check_dispersions(load_deck(resources.files("flightsim_jax")
+                                                                  / "missions/four_stage.toml"))[0] for p in d.paths)
 
 
 @pytest.mark.parametrize("paths", [PATHS, BUNDLED_DISPERSED], ids=["paths", "bundled_dispersions"])
