@@ -13,6 +13,7 @@ Compiled programs, shared through module-scoped fixtures:
   run (``flightsim run`` of the written deck).
 """
 
+import functools
 import json
 import math
 import os
@@ -555,7 +556,7 @@ BATCHED_ULP_MOVES = tuple((j, k) for j in range(2) for k in (-3, -1, 1, 2))
 """Moves of the two varies (burn 1, burn 2), each by k units in the last place of its deck value, over which float64's
 resolution of the batched residuals and Jacobians is measured, as ``test_mission_gradients.ULP_MOVES``."""
 BATCHED_FWD_REV_MARGIN = 2.0
-"""The batched reverse-mode residuals and Jacobian (``_batched_value_and_jacobian_reverse``: ``jacrev`` under
+"""The batched reverse-mode residuals and Jacobian (``_batched_value_and_jacobian`` in reverse mode: ``jacrev`` under
 ``vmap``) against the batched forward-mode ones (the ``jacfwd`` the batched targeting above compiled), per entry,
 are bounded by this times the sum of the two programs' resolutions of it.
 
@@ -602,7 +603,7 @@ def _batched_rows(fn, batch, prep, dset, samples, xs, values, keys):
 
 
 def test_batched_reverse_mode_matches_batched_forward_mode(batched):
-    """``_batched_value_and_jacobian_reverse`` (the batched targeting of a problem with more varies than achieves;
+    """``_batched_value_and_jacobian`` in reverse mode (the batched targeting of a problem with more varies than achieves;
     ``jacrev`` through the logged summaries, which :mod:`~flightsim_jax.executive.derivatives` avoids) on two of the
     dispersed samples above, against the batched forward mode compiled there: the residuals and the Jacobian agree
     within the error model of :data:`BATCHED_FWD_REV_MARGIN`, with no NaN, and d apoapsis / d burn 2 is zero in both.
@@ -617,10 +618,8 @@ def test_batched_reverse_mode_matches_batched_forward_mode(batched):
     moves = [(s, _ulp_moved(prep, j, k)) for j, k in BATCHED_ULP_MOVES for s in range(2)]
     samples = [0, 1] + [s for s, _ in moves]
     xs = [np.zeros(n), np.zeros(n)] + [x for _, x in moves]
-    rows = {"forward": _batched_rows(bt._batched_value_and_jacobian_forward, BATCH, prep, dset, samples, xs, values,
-                                     keys),
-            "reverse": _batched_rows(bt._batched_value_and_jacobian_reverse, 2, prep, dset, samples, xs, values,
-                                     keys)}
+    rows = {mode: _batched_rows(functools.partial(bt._batched_value_and_jacobian, mode=mode), batch, prep, dset,
+                                samples, xs, values, keys) for mode, batch in (("forward", BATCH), ("reverse", 2))}
     resolution = {}
     for mode, (r, jac, status, fired) in rows.items():
         assert np.all(status == 0) and np.all(fired), (mode, status, fired)
@@ -655,13 +654,13 @@ def test_batched_targeting_flies_each_sample_with_its_monte_carlo_key(hohmann_sp
     prep, dset = bt.prepare_batched(hohmann_spec, tg.problem_from_deck(hohmann_spec.targeting), dispersions)
     seen = {}
 
-    def recorder(x, values, keys, program, compiled, resolution):
+    def recorder(x, values, keys, program, compiled, resolution, mode):
         seen.update(values=values, keys=keys)
         b, m = x.shape[0], len(prep.problem.achieve)
         return (jnp.zeros((b, m)), jnp.ones((b, m, x.shape[1])),
                 (jnp.zeros((b, m)), jnp.zeros(b, jnp.int32), jnp.ones(b, bool)))
 
-    monkeypatch.setattr(bt, "_batched_value_and_jacobian_forward", recorder)
+    monkeypatch.setattr(bt, "_batched_value_and_jacobian", recorder)
     indices = np.array([3, 8, 5])
     res = bt.solve_batched(prep, dset, seed=11, indices=indices)
     assert np.all(res.converged)

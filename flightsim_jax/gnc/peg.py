@@ -99,6 +99,11 @@ def orbit_normal(inclination, raan):
     return jnp.stack([si * jnp.sin(raan), -si * jnp.cos(raan), jnp.cos(inclination)])
 
 
+def _check_steer_plane(field, steer_plane):
+    if is_concrete(steer_plane) and not 0.0 <= float(steer_plane) <= 1.0:
+        fail(field, f"must be 0 (current plane) to 1 (target plane) (got {float(steer_plane)})")
+
+
 def steered_normal(nav, steer_plane, inclination, raan):
     """The unit normal (ECI) a law steers into: the current orbit normal ``unit(r x v)`` blended with the
     target plane's (:func:`orbit_normal`) by ``steer_plane`` (0: the current plane, 1: the target plane)."""
@@ -230,9 +235,7 @@ class AscentGuidance(AbstractGuidance):
         for name in ("target_radius", "target_speed") + per_stage + ("tolerance", "throttle"):
             check_positive(f"AscentGuidance.{name}", getattr(self, name))
         check_index("AscentGuidance.stage", self.stage, n[0])
-        if is_concrete(self.steer_plane) and not 0.0 <= float(self.steer_plane) <= 1.0:
-            fail("AscentGuidance.steer_plane", f"must be 0 (current plane) to 1 (target plane) (got "
-                                               f"{float(self.steer_plane)})")
+        _check_steer_plane("AscentGuidance.steer_plane", self.steer_plane)
         if not isinstance(self.passes, int) or self.passes < 1:
             fail("AscentGuidance.passes", f"must be an integer >= 1 (got {self.passes!r})")
 
@@ -287,9 +290,7 @@ class TerminalAscentGuidance(AbstractGuidance):
                       "steer_plane", "target_inclination", "target_raan", "throttle")
         for name in ("target_radius", "target_speed", "thrust", "isp", "throttle"):
             check_positive(f"TerminalAscentGuidance.{name}", getattr(self, name))
-        if is_concrete(self.steer_plane) and not 0.0 <= float(self.steer_plane) <= 1.0:
-            fail("TerminalAscentGuidance.steer_plane", f"must be 0 (current plane) to 1 (target plane) (got "
-                                                       f"{float(self.steer_plane)})")
+        _check_steer_plane("TerminalAscentGuidance.steer_plane", self.steer_plane)
 
     def __call__(self, nav):
         normal = steered_normal(nav, self.steer_plane, self.target_inclination, self.target_raan)

@@ -513,8 +513,9 @@ def _data_region(events, sel: _Selection):
         per_event_mask.append(Models(**mask_k))
         per_event_code.append(Models(**code_k))
     if any(c > 1 for c in jax.tree.leaves(per_event_code[0])):
-        raise InputError(f"events[0] ({events[0].name}): q_eci_ref 'event_attitude'/'event_velocity'/'event_v_go' "
-                         "needs a state before the event; use 'launch' at the first event")
+        captures = "/".join(repr(name) for name in FROM_EVENT if name != "time")
+        raise InputError(f"events[0] ({events[0].name}): q_eci_ref {captures} needs a state before the event; use "
+                         "'launch' at the first event")
 
     def stack(trees):  # stacked in NumPy, moved to the device in one call (eager jnp.stack per leaf costs ~0.2 s)
         first = jax.tree.structure(trees[0])

@@ -27,17 +27,11 @@ BATCH_STATUS = {**STATUS, 1: "iteration budget spent", 2: "stalled (8 halvings o
 
 
 @eqx.filter_jit
-def _batched_value_and_jacobian_forward(x, values, keys, program, c, dres):
+def _batched_value_and_jacobian(x, values, keys, program, c, dres, mode):
+    """The residuals and Jacobians of every sample (``mode``: ``"forward"`` or ``"reverse"``, static: one compiled
+    program each), each sample's Program its dispersed values and trajectory key."""
     def one(z, vals, key):
-        return flight_residual_and_jacobian(z, disp.sample_program(dres, program, vals, key), c, "forward")
-
-    return jax.vmap(one)(x, values, keys)
-
-
-@eqx.filter_jit
-def _batched_value_and_jacobian_reverse(x, values, keys, program, c, dres):
-    def one(z, vals, key):
-        return flight_residual_and_jacobian(z, disp.sample_program(dres, program, vals, key), c, "reverse")
+        return flight_residual_and_jacobian(z, disp.sample_program(dres, program, vals, key), c, mode)
 
     return jax.vmap(one)(x, values, keys)
 
@@ -118,12 +112,11 @@ def solve_batched(prep: Prepared, dset, *, seed=0, indices=None, samples=None, m
     dispersed = jax.device_get(disp.draw(dset, seed, indices))
     values_dev = tuple(jnp.asarray(v) for v in dispersed)
     keys_dev = disp.draw_keys(seed, indices)  # each sample its Monte Carlo trajectory key (its sensors' noise)
-    fn = _batched_value_and_jacobian_forward if prep.mode == "forward" else _batched_value_and_jacobian_reverse
     lower, upper = prep.lower[None, :], prep.upper[None, :]
 
     def evaluate(x):
-        r, jac, (ach, status, fired) = jax.device_get(fn(jnp.asarray(x), values_dev, keys_dev, prep.program,
-                                                         prep.compiled, dset.resolution))
+        r, jac, (ach, status, fired) = jax.device_get(_batched_value_and_jacobian(
+            jnp.asarray(x), values_dev, keys_dev, prep.program, prep.compiled, dset.resolution, prep.mode))
         r, jac, ach = np.asarray(r), np.asarray(jac), np.asarray(ach)
         ok = (np.asarray(status) == 0) & np.asarray(fired) & np.all(np.isfinite(r), 1) & np.all(np.isfinite(jac), (1, 2))
         return r, jac, ach, ok
